@@ -1,0 +1,237 @@
+//! One run's resolved configuration, with the paper's protocol as the default.
+//!
+//! Every hyperparameter of a run is a field of [`RunConfig`]; [`RunConfig::default`] is
+//! the paper's setting (Sec. VI): 200-step cart-pole, MLP with 16 hidden units, Adam with
+//! α = 0.01 and a decaying step size, γ = 0.99, one episode and one gradient step per
+//! iteration (update (8)), 1000 training episodes, 500 sampled test runs, nominal model.
+//! Parsing and validation of user input live in [`crate::grid`]; past it, a `RunConfig`
+//! is trusted.
+
+use crate::cartpole::Physics;
+use crate::optim::{OptimizerKind, Schedule};
+use serde::{Deserialize, Serialize};
+
+/// Which return weights each step in the E-step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Weighting {
+    /// w_t = e^{βR_t} with R_t the discounted reward-to-go (eq. 8).
+    RewardToGo,
+    /// w_t = e^{βR} with R the episode's whole discounted return (eq. 9).
+    Trajectory,
+}
+
+/// How the M-step reduces over a batch's steps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Reduce {
+    /// Σ_t (as the paper writes it).
+    Sum,
+    /// Mean over the batch's steps (the authors' public code).
+    Mean,
+}
+
+/// Variance reduction applied to the weights after they are computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Baseline {
+    /// Raw weights (fidelity to the paper).
+    None,
+    /// w − mean(w) over the batch's steps.
+    BatchMean,
+    /// (w − mean(w)) / (std(w) + ε) over the batch's steps (PyTorch's REINFORCE example).
+    Standardize,
+}
+
+/// Status of a finished run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Status {
+    Ok,
+    /// A parameter, weight or gradient became non-finite; training stopped there.
+    Diverged,
+}
+
+impl Status {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Status::Ok => "ok",
+            Status::Diverged => "diverged",
+        }
+    }
+}
+
+/// Everything that determines one run. Deterministic: same config ⇒ same record.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// Seed of every random stream of the run (policy init, training, test).
+    pub seed: u64,
+    /// Risk parameter β of J_β = E[β e^{βR}] (eq. 5); 0 is REINFORCE.
+    pub beta: f64,
+    /// Episode truncation (200 in the paper; 500 is CartPole-v1).
+    pub max_steps: u32,
+    /// Hidden units H of the MLP.
+    pub hidden: u32,
+    /// Discount γ of the reward-to-go.
+    pub gamma: f64,
+    pub optimizer: OptimizerKind,
+    /// Initial step size α.
+    pub lr: f64,
+    pub schedule: Schedule,
+    /// The schedule's a (inverse) or per-step factor (exponential).
+    pub lr_decay: f64,
+    pub adam_beta1: f64,
+    pub adam_beta2: f64,
+    pub adam_eps: f64,
+    /// N: episodes sampled per E-step.
+    pub episodes_per_iter: u32,
+    /// K: gradient steps per M-step on the fixed sample.
+    pub m_steps: u32,
+    /// Training episodes in total (episodes_per_iter divides it).
+    pub train_episodes: u32,
+    pub weighting: Weighting,
+    /// Compute e^{βR} in log space relative to the batch's log-mean-exp.
+    pub normalize: bool,
+    pub reduce: Reduce,
+    pub baseline: Baseline,
+    /// Physical model used for training.
+    pub train_model: Physics,
+    /// Test episodes per test model.
+    pub test_episodes: u32,
+    /// Greedy (arg-max) test actions instead of sampled ones.
+    pub test_greedy: bool,
+    /// Models each trained agent is tested under (never re-trained per model).
+    pub test_models: Vec<Physics>,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        RunConfig {
+            seed: 0,
+            beta: 0.0,
+            max_steps: 200,
+            hidden: 16,
+            gamma: 0.99,
+            optimizer: OptimizerKind::Adam,
+            lr: 0.01,
+            schedule: Schedule::Inverse,
+            lr_decay: 0.001,
+            adam_beta1: 0.9,
+            adam_beta2: 0.999,
+            adam_eps: 1e-8,
+            episodes_per_iter: 1,
+            m_steps: 1,
+            train_episodes: 1000,
+            weighting: Weighting::RewardToGo,
+            normalize: false,
+            reduce: Reduce::Sum,
+            baseline: Baseline::None,
+            train_model: Physics::default(),
+            test_episodes: 500,
+            test_greedy: false,
+            test_models: vec![Physics::default()],
+        }
+    }
+}
+
+impl RunConfig {
+    /// Iterations of EM (E-step + M-step) in a run.
+    pub fn iterations(&self) -> u32 {
+        self.train_episodes / self.episodes_per_iter
+    }
+
+    /// Runs whose configs differ only in `seed` and `beta` can share a SIMD pack: every
+    /// structural quantity (array sizes, loop counts, schedules) is then the same.
+    pub fn pack_key(&self) -> String {
+        let mut c = self.clone();
+        c.seed = 0;
+        c.beta = 0.0;
+        serde_json::to_string(&c).expect("config serialises")
+    }
+
+    /// Semantic checks; [`crate::grid`] reports these with file positions.
+    pub fn check(&self) -> Result<(), String> {
+        let c = self;
+        let fin = |k: &str, v: f64| -> Result<(), String> {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(format!("{k} must be finite, got {v}"))
+            }
+        };
+        fin("beta", c.beta)?;
+        if c.max_steps == 0 {
+            return Err("max_steps must be at least 1, got 0".into());
+        }
+        if c.hidden == 0 {
+            return Err("hidden must be at least 1, got 0".into());
+        }
+        if !(c.gamma > 0.0 && c.gamma <= 1.0) {
+            return Err(format!("gamma must be in (0, 1], got {}", c.gamma));
+        }
+        if !(c.lr.is_finite() && c.lr > 0.0) {
+            return Err(format!("lr must be finite and > 0, got {}", c.lr));
+        }
+        if !(c.lr_decay.is_finite() && c.lr_decay >= 0.0) {
+            return Err(format!("lr_decay must be finite and >= 0, got {}", c.lr_decay));
+        }
+        if c.schedule == Schedule::Exponential && !(c.lr_decay > 0.0 && c.lr_decay <= 1.0) {
+            return Err(format!(
+                "lr_decay must be in (0, 1] for schedule: exponential, got {}",
+                c.lr_decay
+            ));
+        }
+        for (k, v) in [("adam_beta1", c.adam_beta1), ("adam_beta2", c.adam_beta2)] {
+            if !(0.0..1.0).contains(&v) {
+                return Err(format!("{k} must be in [0, 1), got {v}"));
+            }
+        }
+        if !(c.adam_eps.is_finite() && c.adam_eps > 0.0) {
+            return Err(format!("adam_eps must be finite and > 0, got {}", c.adam_eps));
+        }
+        if c.episodes_per_iter == 0 {
+            return Err("episodes_per_iter (N) must be at least 1, got 0".into());
+        }
+        if c.m_steps == 0 {
+            return Err("m_steps (K) must be at least 1, got 0".into());
+        }
+        if c.train_episodes == 0 {
+            return Err("train_episodes must be at least 1, got 0".into());
+        }
+        if c.train_episodes % c.episodes_per_iter != 0 {
+            return Err(format!(
+                "train_episodes ({}) must be a multiple of episodes_per_iter ({})",
+                c.train_episodes, c.episodes_per_iter
+            ));
+        }
+        if c.test_episodes == 0 {
+            return Err("test_episodes must be at least 1, got 0".into());
+        }
+        check_physics("train_model", &c.train_model)?;
+        if c.test_models.is_empty() {
+            return Err("test models must not be empty".into());
+        }
+        for (i, m) in c.test_models.iter().enumerate() {
+            check_physics(&format!("test models[{i}]"), m)?;
+        }
+        Ok(())
+    }
+}
+
+/// Physical parameters must be finite and positive.
+pub fn check_physics(key: &str, p: &Physics) -> Result<(), String> {
+    for (k, v) in [
+        ("gravity", p.gravity),
+        ("masscart", p.masscart),
+        ("masspole", p.masspole),
+        ("length", p.length),
+        ("force_mag", p.force_mag),
+        ("tau", p.tau),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(format!("{key}.{k} must be finite and > 0, got {v}"));
+        }
+    }
+    Ok(())
+}

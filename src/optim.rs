@@ -1,0 +1,126 @@
+//! Optimisers (Adam, SGD) and step-size schedules, over lane-packed parameters.
+//!
+//! Both *ascend*: they take the ascent direction g (the M-step's sign(β)·∇L, already
+//! signed) and move θ along it. Adam follows PyTorch's `torch.optim.Adam` formula with
+//! `maximize=True`: m ← β₁m + (1−β₁)g, v ← β₂v + (1−β₂)g², θ ← θ + (α_k/(1−β₁ᵗ))·m/(√v/√(1−β₂ᵗ) + ε).
+//!
+//! The paper says only "Adam with decaying step sizes". The default here is the
+//! stochastic-approximation form α_k = α/(1 + a·k) that the authors' public code uses,
+//! with a = 0.001 (α halves over the paper's 1000 updates); `constant` and `exponential`
+//! (α·γᵏ) are the alternatives. k counts M-step gradient steps from 0.
+
+use crate::real::Real;
+use serde::{Deserialize, Serialize};
+
+/// Which optimiser.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OptimizerKind {
+    Adam,
+    Sgd,
+}
+
+/// Step-size schedule α_k.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Schedule {
+    /// α_k = α.
+    Constant,
+    /// α_k = α · decayᵏ (decay in (0, 1]).
+    Exponential,
+    /// α_k = α / (1 + decay · k).
+    Inverse,
+}
+
+/// α_k for step k.
+pub fn step_size(lr: f64, schedule: Schedule, decay: f64, k: u64) -> f64 {
+    match schedule {
+        Schedule::Constant => lr,
+        Schedule::Exponential => lr * decay.powf(k as f64),
+        Schedule::Inverse => lr / (1.0 + decay * k as f64),
+    }
+}
+
+/// Adam hyperparameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamParams {
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+}
+
+impl Default for AdamParams {
+    fn default() -> Self {
+        AdamParams {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        }
+    }
+}
+
+/// Optimiser state for L lanes (one agent per lane), all stepping in lockstep.
+#[derive(Clone, Debug)]
+pub struct Optimizer<T, const L: usize> {
+    kind: OptimizerKind,
+    adam: AdamParams,
+    m: Vec<[T; L]>,
+    v: Vec<[T; L]>,
+    /// Steps taken so far (t in Adam's bias correction is `t + 1` during a step).
+    t: u64,
+}
+
+impl<T: Real, const L: usize> Optimizer<T, L> {
+    pub fn new(kind: OptimizerKind, adam: AdamParams, n_params: usize) -> Self {
+        let n_state = if kind == OptimizerKind::Adam { n_params } else { 0 };
+        Optimizer {
+            kind,
+            adam,
+            m: vec![[T::ZERO; L]; n_state],
+            v: vec![[T::ZERO; L]; n_state],
+            t: 0,
+        }
+    }
+
+    pub fn steps_taken(&self) -> u64 {
+        self.t
+    }
+
+    /// θ ← θ + update(g) with step size `lr` for this step.
+    pub fn ascend(&mut self, params: &mut [[T; L]], g: &[[T; L]], lr: f64) {
+        self.t += 1;
+        match self.kind {
+            OptimizerKind::Sgd => {
+                let a = T::from_f64(lr);
+                for (p, g) in params.iter_mut().zip(g) {
+                    for l in 0..L {
+                        p[l] += a * g[l];
+                    }
+                }
+            }
+            OptimizerKind::Adam => {
+                let AdamParams { beta1, beta2, eps } = self.adam;
+                let bc1 = 1.0 - beta1.powi(self.t as i32);
+                let bc2 = 1.0 - beta2.powi(self.t as i32);
+                let step = T::from_f64(lr / bc1);
+                let bc2_sqrt = T::from_f64(bc2.sqrt());
+                let (b1, b2) = (T::from_f64(beta1), T::from_f64(beta2));
+                let (omb1, omb2) = (T::from_f64(1.0 - beta1), T::from_f64(1.0 - beta2));
+                let eps = T::from_f64(eps);
+                for (((p, g), m), v) in params
+                    .iter_mut()
+                    .zip(g)
+                    .zip(self.m.iter_mut())
+                    .zip(self.v.iter_mut())
+                {
+                    for l in 0..L {
+                        m[l] = b1 * m[l] + omb1 * g[l];
+                        v[l] = b2 * v[l] + omb2 * (g[l] * g[l]);
+                        let denom = v[l].sqrt() / bc2_sqrt + eps;
+                        p[l] += step * (m[l] / denom);
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,202 @@
+//! The policy π_θ(a|s): an MLP obs(4) → H ReLU → 2 logits → softmax.
+//!
+//! Parameters of L agents are stored *lane-minor*: one flat `Vec<[T; L]>` where entry `i`
+//! holds parameter `i` of every lane's agent. All kernels loop over lanes innermost, so
+//! one pass evaluates L independent agents in SIMD, and each lane's arithmetic is the same
+//! sequence of IEEE operations whatever else shares the pack.
+//!
+//! Flat layout for hidden width H (P = 7H + 2 parameters):
+//! `w1[j][i]` at `4j + i` (j < H, i < 4), `b1[j]` at `4H + j`, `w2[a][j]` at `5H + aH + j`
+//! (a ∈ {0, 1}), `b2[a]` at `7H + a`.
+//!
+//! With two actions only the logit difference d = z₁ − z₀ matters: π(1|s) = σ(d),
+//! log π(1|s) = −softplus(−d), log π(0|s) = −softplus(d), and ∂ log π(a|s)/∂d = a − σ(d).
+//! These are the stable forms (no exp of a large positive number anywhere).
+
+use crate::real::Real;
+use crate::rng::{uniform_f64, Stream};
+
+/// Parameter count for hidden width `h`.
+pub const fn n_params(h: usize) -> usize {
+    7 * h + 2
+}
+
+/// Offsets of each block in the flat parameter vector.
+#[derive(Clone, Copy, Debug)]
+pub struct Layout {
+    pub hidden: usize,
+}
+
+impl Layout {
+    pub fn new(hidden: usize) -> Self {
+        Layout { hidden }
+    }
+    pub fn n_params(&self) -> usize {
+        n_params(self.hidden)
+    }
+    #[inline(always)]
+    pub fn w1(&self, j: usize, i: usize) -> usize {
+        4 * j + i
+    }
+    #[inline(always)]
+    pub fn b1(&self, j: usize) -> usize {
+        4 * self.hidden + j
+    }
+    #[inline(always)]
+    pub fn w2(&self, a: usize, j: usize) -> usize {
+        5 * self.hidden + a * self.hidden + j
+    }
+    #[inline(always)]
+    pub fn b2(&self, a: usize) -> usize {
+        7 * self.hidden + a
+    }
+}
+
+/// One agent's initial parameters, like PyTorch's `nn.Linear` default: weights and biases
+/// from U(−1/√fan_in, 1/√fan_in) (fan_in 4 for the first layer, H for the second).
+pub fn init_params(hidden: usize, rng: &mut Stream) -> Vec<f64> {
+    let lay = Layout::new(hidden);
+    let mut p = vec![0.0; lay.n_params()];
+    let k1 = 1.0 / (4.0f64).sqrt();
+    let k2 = 1.0 / (hidden as f64).sqrt();
+    // PyTorch draws the weight matrix, then the bias, layer by layer; we keep that order.
+    for j in 0..hidden {
+        for i in 0..4 {
+            p[lay.w1(j, i)] = uniform_f64(rng, -k1, k1);
+        }
+    }
+    for j in 0..hidden {
+        p[lay.b1(j)] = uniform_f64(rng, -k1, k1);
+    }
+    for a in 0..2 {
+        for j in 0..hidden {
+            p[lay.w2(a, j)] = uniform_f64(rng, -k2, k2);
+        }
+    }
+    for a in 0..2 {
+        p[lay.b2(a)] = uniform_f64(rng, -k2, k2);
+    }
+    p
+}
+
+/// Pack single-agent parameter vectors (one per lane) into lane-minor form.
+pub fn pack<T: Real, const L: usize>(agents: &[Vec<f64>; L]) -> Vec<[T; L]> {
+    let n = agents[0].len();
+    (0..n)
+        .map(|i| std::array::from_fn(|l| T::from_f64(agents[l][i])))
+        .collect()
+}
+
+/// Lane `l`'s parameters as f64.
+pub fn unpack_lane<T: Real, const L: usize>(params: &[[T; L]], l: usize) -> Vec<f64> {
+    params.iter().map(|p| p[l].to_f64()).collect()
+}
+
+/// Forward pass for L lanes: fills the hidden pre-activations `pre` (length H) and returns
+/// the logit difference d = z₁ − z₀ per lane.
+#[inline(always)]
+pub fn forward<T: Real, const L: usize>(
+    lay: Layout,
+    params: &[[T; L]],
+    obs: &[[T; L]; 4],
+    pre: &mut [[T; L]],
+) -> [T; L] {
+    let h = lay.hidden;
+    let mut z0 = params[lay.b2(0)];
+    let mut z1 = params[lay.b2(1)];
+    for j in 0..h {
+        let mut acc = params[lay.b1(j)];
+        for i in 0..4 {
+            let w = &params[lay.w1(j, i)];
+            for l in 0..L {
+                acc[l] += w[l] * obs[i][l];
+            }
+        }
+        pre[j] = acc;
+        let (w20, w21) = (&params[lay.w2(0, j)], &params[lay.w2(1, j)]);
+        for l in 0..L {
+            let hj = acc[l].max(T::ZERO);
+            z0[l] += w20[l] * hj;
+            z1[l] += w21[l] * hj;
+        }
+    }
+    std::array::from_fn(|l| z1[l] - z0[l])
+}
+
+/// π(1|s) per lane from the logit difference.
+#[inline(always)]
+pub fn prob_right<T: Real, const L: usize>(d: &[T; L]) -> [T; L] {
+    std::array::from_fn(|l| d[l].sigmoid())
+}
+
+/// log π(a|s) per lane (a = 1 when `right[l]`).
+#[inline(always)]
+pub fn log_prob<T: Real, const L: usize>(d: &[T; L], right: &[bool; L]) -> [T; L] {
+    std::array::from_fn(|l| {
+        let x = if right[l] { -d[l] } else { d[l] };
+        -x.softplus()
+    })
+}
+
+/// Accumulate `scale[l] · ∇_θ log π(a|s)` into `grad` for every lane, given the forward
+/// pass's pre-activations and logit difference at `obs`.
+///
+/// The scale multiplies ∂log π/∂d first and everything downstream is linear in it; the
+/// trainer and the eq. (8) reference test both go through this one function, so their
+/// floating-point association is the same.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub fn accumulate_grad<T: Real, const L: usize>(
+    lay: Layout,
+    params: &[[T; L]],
+    obs: &[[T; L]; 4],
+    pre: &[[T; L]],
+    d: &[T; L],
+    right: &[bool; L],
+    scale: &[T; L],
+    grad: &mut [[T; L]],
+) {
+    let h = lay.hidden;
+    // c = scale · (a − σ(d)) = scale · ∂ log π(a|s)/∂d;  ∂/∂z₁ = c, ∂/∂z₀ = −c.
+    let c: [T; L] = std::array::from_fn(|l| {
+        let a = if right[l] { T::ONE } else { T::ZERO };
+        scale[l] * (a - d[l].sigmoid())
+    });
+    for l in 0..L {
+        grad[lay.b2(1)][l] += c[l];
+        grad[lay.b2(0)][l] -= c[l];
+    }
+    for j in 0..h {
+        let (w20, w21) = (params[lay.w2(0, j)], params[lay.w2(1, j)]);
+        let pj = pre[j];
+        let mut dh = [T::ZERO; L];
+        for l in 0..L {
+            let on = pj[l] > T::ZERO;
+            let hj = if on { pj[l] } else { T::ZERO };
+            grad[lay.w2(1, j)][l] += c[l] * hj;
+            grad[lay.w2(0, j)][l] -= c[l] * hj;
+            let g = c[l] * (w21[l] - w20[l]);
+            dh[l] = if on { g } else { T::ZERO };
+            grad[lay.b1(j)][l] += dh[l];
+        }
+        for i in 0..4 {
+            let gi = &mut grad[lay.w1(j, i)];
+            for l in 0..L {
+                gi[l] += dh[l] * obs[i][l];
+            }
+        }
+    }
+}
+
+/// Single-agent convenience for tests and tools: log π(a|s) and its gradient, in f64.
+pub fn log_prob_and_grad(hidden: usize, params: &[f64], s: &[f64; 4], right: bool) -> (f64, Vec<f64>) {
+    let lay = Layout::new(hidden);
+    let p: Vec<[f64; 1]> = params.iter().map(|&v| [v]).collect();
+    let obs = [[s[0]], [s[1]], [s[2]], [s[3]]];
+    let mut pre = vec![[0.0]; hidden];
+    let d = forward(lay, &p, &obs, &mut pre);
+    let lp = log_prob(&d, &[right])[0];
+    let mut g = vec![[0.0]; lay.n_params()];
+    accumulate_grad(lay, &p, &obs, &pre, &d, &[right], &[1.0], &mut g);
+    (lp, g.into_iter().map(|v| v[0]).collect())
+}

@@ -1,0 +1,230 @@
+//! The scalar type of SIMD lanes and the few transcendental functions the hot loops need.
+//!
+//! Every kernel in [`crate::cartpole`] and [`crate::policy`] is written once, generic over
+//! [`Real`], and operates on fixed-size arrays `[T; L]` (one element per lane) so that
+//! LLVM can vectorise the lane loops. `f64` is the reference instantiation that tests
+//! differentiate numerically; `f32` is what training runs.
+//!
+//! Why our own `sin`/`cos`/`exp` for `f32`: libm calls are opaque to the vectoriser and a
+//! single call inside a lane loop makes the whole loop scalar. The polynomials below are
+//! branch-free, use only `+ - * /`, rounding and bit casts, so they vectorise and give the
+//! *same bits on every CPU and every code path* (no FMA contraction: Rust never fuses).
+
+use std::fmt::Debug;
+use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
+
+/// Floating-point lane element.
+pub trait Real:
+    Copy
+    + Debug
+    + Default
+    + PartialOrd
+    + Send
+    + Sync
+    + 'static
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + SubAssign
+    + MulAssign
+{
+    const ZERO: Self;
+    const ONE: Self;
+    fn from_f64(x: f64) -> Self;
+    fn to_f64(self) -> f64;
+    /// Uniform [0, 1) with the type's full mantissa from 64 random bits.
+    fn unit_from_bits(bits: u64) -> Self;
+    fn sin(self) -> Self;
+    fn cos(self) -> Self;
+    fn exp(self) -> Self;
+    /// ln(1 + e^x), computed without overflow.
+    fn softplus(self) -> Self;
+    fn sqrt(self) -> Self;
+    fn abs(self) -> Self;
+    fn is_finite(self) -> bool;
+    #[inline(always)]
+    fn max(self, o: Self) -> Self {
+        if self > o {
+            self
+        } else {
+            o
+        }
+    }
+    #[inline(always)]
+    fn min(self, o: Self) -> Self {
+        if self < o {
+            self
+        } else {
+            o
+        }
+    }
+    /// Logistic function 1/(1+e^{-x}), stable for large |x|.
+    #[inline(always)]
+    fn sigmoid(self) -> Self {
+        // e^{-|x|} never overflows; reflect for negative x.
+        let e = (-self.abs()).exp();
+        let pos = Self::ONE / (Self::ONE + e);
+        if self >= Self::ZERO {
+            pos
+        } else {
+            Self::ONE - pos
+        }
+    }
+}
+
+impl Real for f64 {
+    const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
+    #[inline(always)]
+    fn from_f64(x: f64) -> Self {
+        x
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self
+    }
+    #[inline(always)]
+    fn unit_from_bits(bits: u64) -> Self {
+        (bits >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+    #[inline(always)]
+    fn sin(self) -> Self {
+        f64::sin(self)
+    }
+    #[inline(always)]
+    fn cos(self) -> Self {
+        f64::cos(self)
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        f64::exp(self)
+    }
+    #[inline(always)]
+    fn softplus(self) -> Self {
+        self.max(0.0) + (-self.abs()).exp().ln_1p()
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f64::abs(self)
+    }
+    #[inline(always)]
+    fn is_finite(self) -> bool {
+        f64::is_finite(self)
+    }
+}
+
+impl Real for f32 {
+    const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
+    #[inline(always)]
+    fn from_f64(x: f64) -> Self {
+        x as f32
+    }
+    #[inline(always)]
+    fn to_f64(self) -> f64 {
+        self as f64
+    }
+    #[inline(always)]
+    fn unit_from_bits(bits: u64) -> Self {
+        (bits >> 40) as f32 * (1.0 / (1u32 << 24) as f32)
+    }
+    #[inline(always)]
+    fn sin(self) -> Self {
+        sin_cos_f32(self).0
+    }
+    #[inline(always)]
+    fn cos(self) -> Self {
+        sin_cos_f32(self).1
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        exp_f32(self)
+    }
+    #[inline(always)]
+    fn softplus(self) -> Self {
+        // ln(1+y) for y = e^{-|x|} in (0, 1]: log1p by a rational-free polynomial on the
+        // mantissa would be faster, but softplus only appears off the hot path.
+        self.max(0.0) + ln1p_f32(exp_f32(-self.abs()))
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f32::sqrt(self)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f32::abs(self)
+    }
+    #[inline(always)]
+    fn is_finite(self) -> bool {
+        f32::is_finite(self)
+    }
+}
+
+/// Branch-free sin and cos for f32: Cody–Waite reduction by π/2 and minimax polynomials
+/// (the Cephes `sinf`/`cosf` coefficients). Max abs error ≈ 1e-7 for |x| < 1e4 — tested in
+/// `tests/real.rs`. Cart-pole angles stay within ±0.25 rad, far inside that range.
+#[inline(always)]
+pub fn sin_cos_f32(x: f32) -> (f32, f32) {
+    const FRAC_2_PI: f32 = std::f32::consts::FRAC_2_PI;
+    // π/2 split in three parts so that q·DP1 is exact for |q| < 2^12.
+    const DP1: f32 = 1.570_312_5;
+    const DP2: f32 = 4.837_513e-4;
+    const DP3: f32 = 7.549_79e-8;
+    let q = (x * FRAC_2_PI).round_ties_even();
+    let r = ((x - q * DP1) - q * DP2) - q * DP3;
+    let z = r * r;
+    let s = ((-1.951_529_6e-4 * z + 8.332_161e-3) * z - 1.666_665_5e-1) * z * r + r;
+    let c = ((2.443_315_7e-5 * z - 1.388_731_6e-3) * z + 4.166_664_6e-2) * z * z - 0.5 * z + 1.0;
+    let qi = q as i32;
+    // Quadrant selection by bit arithmetic: swap when q is odd, negate per quadrant.
+    let swap = (qi & 1) != 0;
+    let (sv, cv) = if swap { (c, s) } else { (s, c) };
+    let sin_sign = if (qi & 2) != 0 { -1.0 } else { 1.0 };
+    let cos_sign = if ((qi + 1) & 2) != 0 { -1.0 } else { 1.0 };
+    (sv * sin_sign, cv * cos_sign)
+}
+
+/// Branch-free e^x for f32: x = n·ln2 + r, e^r by a degree-6 polynomial, 2^n by building
+/// the exponent bits. Relative error < 2e-7 on [-87, 88]; saturates to 0 / +inf outside.
+#[inline(always)]
+pub fn exp_f32(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    let xc = x.clamp(-87.336_54, 88.722_83);
+    let n = (xc * LOG2E).round_ties_even();
+    let r = (xc - n * LN2_HI) - n * LN2_LO;
+    let p = ((((1.987_569_1e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
+        + 1.666_666_5e-1)
+        * r
+        * r
+        + r
+        + 1.0;
+    // 2^n, split as 2^(n/2)·2^(n - n/2) so n = 128 (x ≈ 88.7) does not overflow the bits.
+    let ni = n as i32;
+    let n1 = ni >> 1;
+    let n2 = ni - n1;
+    let s1 = f32::from_bits(((n1 + 127) as u32) << 23);
+    let s2 = f32::from_bits(((n2 + 127) as u32) << 23);
+    let y = p * s1 * s2;
+    if x > 88.722_83 {
+        f32::INFINITY
+    } else if x < -87.336_54 {
+        0.0
+    } else {
+        y
+    }
+}
+
+/// ln(1 + y) for y in [0, 1], via f64 (off the hot path: only the loss uses it).
+#[inline(always)]
+fn ln1p_f32(y: f32) -> f32 {
+    (y as f64).ln_1p() as f32
+}

@@ -1,0 +1,1087 @@
+//! Figures rendered with plotters, each written both as `STEM.png`
+//! (bitmap, [`SIZE`] pixels) and `STEM.svg`.
+//!
+//! Text is drawn with the DejaVu Sans font embedded in the binary
+//! (`assets/fonts/DejaVuSans.ttf`, licence in `assets/fonts/LICENSE-DejaVu.txt`),
+//! registered with plotters' `ab_glyph` backend under the family name
+//! `"sans-serif"`, so no system fontconfig is needed.
+//!
+//! Inputs are plain data, independent of the rest of the crate. Colours are
+//! taken from [`PALETTE`] by **series order** (index 0 blue, 1 black, 2 red,
+//! then further colours), so pass the series in ascending β order
+//! (β<0, β=0, β>0) and in the same order to every figure to keep colours
+//! consistent across figures. NaN (and, on the log axis, non-positive)
+//! values are skipped; lines are broken at skipped points. Empty input gives
+//! an empty, labelled chart.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use anyhow::{anyhow, Result};
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+/// Size of the PNG (and nominal size of the SVG) in pixels.
+pub const SIZE: (u32, u32) = (900, 540);
+
+/// Font family name used for all text.
+///
+/// Use **even** pixel sizes with it: plotters 0.3.7's `ab_glyph` renderer
+/// places each glyph at `trunc(size/2 + top)`, so odd sizes shift glyphs
+/// by ±½ px depending on their height (periods visibly float at size 15).
+const FONT: &str = "sans-serif";
+
+static FONT_BYTES: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+
+/// Series colours by index: blue (β<0), black (β=0), red (β>0), then more.
+pub const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 88, 200),  // blue
+    RGBColor(30, 30, 30),   // black
+    RGBColor(210, 35, 35),  // red
+    RGBColor(30, 150, 60),  // green
+    RGBColor(235, 130, 0),  // orange
+    RGBColor(130, 60, 170), // purple
+    RGBColor(140, 90, 50),  // brown
+    RGBColor(0, 160, 170),  // teal
+];
+
+/// Colour of the `i`-th series (cycles through [`PALETTE`]).
+pub fn series_color(i: usize) -> RGBColor {
+    PALETTE[i % PALETTE.len()]
+}
+
+/// A central line with a confidence band, e.g. the across-seed median of a
+/// per-seed curve with a bootstrap CI. `x`, `median`, `lo` and `hi` must have
+/// the same length (extra elements of the longer ones are ignored); points
+/// where any of them is NaN are skipped.
+#[derive(Debug, Clone, Default)]
+pub struct Band {
+    pub label: String,
+    pub x: Vec<f64>,
+    /// Central line (median across seeds, or a mean for training curves).
+    pub median: Vec<f64>,
+    pub lo: Vec<f64>,
+    pub hi: Vec<f64>,
+}
+
+/// One point of [`fig_vs_param`]: `(x, point, lo, hi)`.
+pub type ParamPoint = (f64, f64, f64, f64);
+
+/// A labelled series of [`ParamPoint`]s.
+pub type ParamSeries = (String, Vec<ParamPoint>);
+
+/// Register the embedded font with plotters (idempotent, thread-safe).
+pub fn ensure_font() -> Result<()> {
+    static REGISTERED: OnceLock<bool> = OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| {
+        plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok()
+    });
+    if ok {
+        Ok(())
+    } else {
+        Err(anyhow!("embedded DejaVuSans.ttf could not be parsed"))
+    }
+}
+
+/// A figure that can be drawn on any plotters backend.
+pub trait Figure {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>;
+}
+
+/// `stem` with `.ext` appended (keeps dots already in the file name).
+fn with_suffix(stem: &Path, ext: &str) -> PathBuf {
+    let mut s = stem.as_os_str().to_owned();
+    s.push(".");
+    s.push(ext);
+    PathBuf::from(s)
+}
+
+fn pe<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> anyhow::Error {
+    anyhow!("plotting failed: {e}")
+}
+
+/// Draw `fig` to `STEM.png` (bitmap) and `STEM.svg`, creating the parent
+/// directory if needed. Returns the two paths.
+pub fn render_both<F: Figure>(
+    stem: &Path,
+    size: (u32, u32),
+    fig: &F,
+) -> Result<(PathBuf, PathBuf)> {
+    ensure_font()?;
+    if let Some(dir) = stem.parent() {
+        if !dir.as_os_str().is_empty() {
+            std::fs::create_dir_all(dir)?;
+        }
+    }
+    let png = with_suffix(stem, "png");
+    let svg = with_suffix(stem, "svg");
+    {
+        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        root.fill(&WHITE).map_err(pe)?;
+        fig.draw(&root)?;
+        root.present().map_err(pe)?;
+    }
+    {
+        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        root.fill(&WHITE).map_err(pe)?;
+        fig.draw(&root)?;
+        root.present().map_err(pe)?;
+    }
+    Ok((png, svg))
+}
+
+// ---------------------------------------------------------------------------
+// Ranges and layout helpers
+// ---------------------------------------------------------------------------
+
+/// Tick label: integers without decimals, otherwise about four significant
+/// digits with trailing zeros trimmed.
+fn fmt_tick(v: f64) -> String {
+    if !v.is_finite() {
+        return String::new();
+    }
+    let scale = v.abs().max(1.0);
+    if (v - v.round()).abs() < 1e-9 * scale {
+        let r = v.round();
+        return format!("{}", if r == 0.0 { 0.0 } else { r });
+    }
+    let decimals = (3 - v.abs().log10().floor() as i32).clamp(0, 8) as usize;
+    let s = format!("{v:.decimals$}");
+    let s = if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    };
+    if s == "-0" {
+        "0".to_string()
+    } else {
+        s
+    }
+}
+
+/// Log-axis tick label: powers of ten as `10ⁿ` (superscript exponent),
+/// anything else via [`fmt_tick`].
+fn fmt_log_tick(v: f64) -> String {
+    const SUP: [char; 10] = ['⁰', '¹', '²', '³', '⁴', '⁵', '⁶', '⁷', '⁸', '⁹'];
+    if !(v > 0.0 && v.is_finite()) {
+        return String::new();
+    }
+    let e = v.log10();
+    if (e - e.round()).abs() > 1e-9 {
+        return fmt_tick(v);
+    }
+    let e = e.round() as i64;
+    let mut s = String::from("10");
+    if e < 0 {
+        s.push('⁻');
+    }
+    for d in e.unsigned_abs().to_string().bytes() {
+        s.push(SUP[(d - b'0') as usize]);
+    }
+    s
+}
+
+/// Min and max of the finite values, if any.
+fn finite_range(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)> {
+    values
+        .into_iter()
+        .filter(|v| v.is_finite())
+        .fold(None, |acc, v| match acc {
+            None => Some((v, v)),
+            Some((lo, hi)) => Some((lo.min(v), hi.max(v))),
+        })
+}
+
+/// Range padded by `frac` of its span on both sides; degenerate ranges are
+/// widened; `None` becomes `0..1`.
+fn padded(r: Option<(f64, f64)>, frac: f64) -> (f64, f64) {
+    match r {
+        None => (0.0, 1.0),
+        Some((lo, hi)) if hi - lo <= f64::EPSILON * (lo.abs() + hi.abs()).max(1.0) => {
+            let d = (lo.abs() * 0.05).max(0.5);
+            (lo - d, hi + d)
+        }
+        Some((lo, hi)) => {
+            let d = (hi - lo) * frac;
+            (lo - d, hi + d)
+        }
+    }
+}
+
+/// Corner with the fewest data points (in normalised coordinates), so the
+/// legend hides as little data as possible.
+fn legend_corner(points: &[(f64, f64)], xr: (f64, f64), yr: (f64, f64)) -> SeriesLabelPosition {
+    // Preference order on ties.
+    let corners = [
+        (SeriesLabelPosition::UpperRight, 1.0, 1.0),
+        (SeriesLabelPosition::LowerRight, 1.0, 0.0),
+        (SeriesLabelPosition::UpperLeft, 0.0, 1.0),
+        (SeriesLabelPosition::LowerLeft, 0.0, 0.0),
+    ];
+    let (bw, bh) = (0.3, 0.35);
+    let norm = |v: f64, (lo, hi): (f64, f64)| (v - lo) / (hi - lo);
+    let mut best = (usize::MAX, 0);
+    for (ci, &(_, cx, cy)) in corners.iter().enumerate() {
+        let count = points
+            .iter()
+            .filter(|&&(x, y)| {
+                let (u, v) = (norm(x, xr), norm(y, yr));
+                (u - cx).abs() <= bw && (v - cy).abs() <= bh
+            })
+            .count();
+        if count < best.0 {
+            best = (count, ci);
+        }
+    }
+    corners[best.1].0.clone()
+}
+
+/// Split `(x, y)` pairs into runs without NaN/infinite values.
+fn finite_runs(points: impl IntoIterator<Item = (f64, f64)>) -> Vec<Vec<(f64, f64)>> {
+    let mut runs = vec![Vec::new()];
+    for (x, y) in points {
+        if x.is_finite() && y.is_finite() {
+            runs.last_mut().unwrap().push((x, y));
+        } else if !runs.last().unwrap().is_empty() {
+            runs.push(Vec::new());
+        }
+    }
+    runs.retain(|r| !r.is_empty());
+    runs
+}
+
+/// Runs of `(x, lo, mid, hi)` where all four are finite.
+fn band_runs(b: &Band) -> Vec<Vec<(f64, f64, f64, f64)>> {
+    let mut runs = vec![Vec::new()];
+    let n =
+        b.x.len()
+            .min(b.median.len())
+            .min(b.lo.len())
+            .min(b.hi.len());
+    for i in 0..n {
+        let p = (b.x[i], b.lo[i], b.median[i], b.hi[i]);
+        if p.0.is_finite() && p.1.is_finite() && p.2.is_finite() && p.3.is_finite() {
+            runs.last_mut().unwrap().push(p);
+        } else if !runs.last().unwrap().is_empty() {
+            runs.push(Vec::new());
+        }
+    }
+    runs.retain(|r| !r.is_empty());
+    runs
+}
+
+type Chart2d<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Build a linear-axes chart with the common look.
+fn linear_chart<'a, DB: DrawingBackend>(
+    root: &'a DrawingArea<DB, Shift>,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    xr: (f64, f64),
+    yr: (f64, f64),
+) -> Result<Chart2d<'a, DB>> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, (FONT, 24))
+        .margin(14)
+        .margin_right(34)
+        .x_label_area_size(52)
+        .y_label_area_size(72)
+        .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
+        .map_err(pe)?;
+    chart
+        .configure_mesh()
+        .x_desc(xlabel)
+        .y_desc(ylabel)
+        .label_style((FONT, 16))
+        .axis_desc_style((FONT, 18))
+        .light_line_style(RGBColor(246, 246, 246))
+        .bold_line_style(RGBColor(220, 220, 220))
+        .x_label_formatter(&|v: &f64| fmt_tick(*v))
+        .x_labels(10)
+        .y_labels(8)
+        .y_label_formatter(&|v: &f64| fmt_tick(*v))
+        .draw()
+        .map_err(pe)?;
+    Ok(chart)
+}
+
+/// Draw the legend box at `pos`.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    pos: SeriesLabelPosition,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(pos)
+        .margin(12)
+        .legend_area_size(34)
+        .label_font((FONT, 16))
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(160, 160, 160))
+        .draw()
+        .map_err(pe)?;
+    Ok(())
+}
+
+/// Bands (translucent CI + thick central line) with legend entries.
+fn draw_bands<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart2d<'a, DB>,
+    series: &[Band],
+) -> Result<()> {
+    // All CI polygons first, so no band covers another series' line.
+    for (i, b) in series.iter().enumerate() {
+        let c = series_color(i);
+        for run in band_runs(b) {
+            let poly: Vec<(f64, f64)> = run
+                .iter()
+                .map(|p| (p.0, p.3))
+                .chain(run.iter().rev().map(|p| (p.0, p.1)))
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(poly, c.mix(0.16).filled())))
+                .map_err(pe)?;
+        }
+    }
+    for (i, b) in series.iter().enumerate() {
+        let c = series_color(i);
+        let runs = band_runs(b);
+        for (r, run) in runs.iter().enumerate() {
+            let ann = chart
+                .draw_series(LineSeries::new(
+                    run.iter().map(|p| (p.0, p.2)),
+                    c.stroke_width(2),
+                ))
+                .map_err(pe)?;
+            if r == 0 {
+                ann.label(b.label.clone()).legend(move |(x, y)| {
+                    EmptyElement::at((x, y))
+                        + Rectangle::new([(0, -6), (22, 6)], c.mix(0.16).filled())
+                        + PathElement::new(vec![(0, 0), (22, 0)], c.stroke_width(2))
+                });
+            }
+        }
+        if runs.is_empty() {
+            // Keep the legend entry even without data.
+            chart
+                .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+                .map_err(pe)?
+                .label(format!("{} (no data)", b.label))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(2))
+                });
+        }
+    }
+    Ok(())
+}
+
+fn band_points(series: &[Band]) -> Vec<(f64, f64)> {
+    series
+        .iter()
+        .flat_map(band_runs)
+        .flatten()
+        .flat_map(|p| [(p.0, p.1), (p.0, p.2), (p.0, p.3)])
+        .collect()
+}
+
+// ---------------------------------------------------------------------------
+// 1. Moving-window quantile
+// ---------------------------------------------------------------------------
+
+struct MovingQuantileFig<'a> {
+    series: &'a [Band],
+    one_seed: &'a [(String, Vec<f64>)],
+    title: &'a str,
+    ylabel: &'a str,
+}
+
+impl MovingQuantileFig<'_> {
+    /// Index of the band a single-seed curve belongs to (same label, else
+    /// same position) and the curve as `(x, y)` points.
+    fn one_seed_curves(&self) -> Vec<(usize, Vec<(f64, f64)>)> {
+        self.one_seed
+            .iter()
+            .enumerate()
+            .map(|(j, (label, ys))| {
+                let idx = self
+                    .series
+                    .iter()
+                    .position(|b| &b.label == label)
+                    .unwrap_or(j);
+                let xs: Vec<f64> = match self.series.get(idx) {
+                    Some(b) if b.x.len() == ys.len() => b.x.clone(),
+                    _ => (1..=ys.len()).map(|k| k as f64).collect(),
+                };
+                (idx, xs.into_iter().zip(ys.iter().copied()).collect())
+            })
+            .collect()
+    }
+}
+
+impl Figure for MovingQuantileFig<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        let curves = self.one_seed_curves();
+        let mut pts = band_points(self.series);
+        pts.extend(curves.iter().flat_map(|c| c.1.iter().copied()));
+        let xr = padded(finite_range(pts.iter().map(|p| p.0)), 0.0);
+        let yr = padded(finite_range(pts.iter().map(|p| p.1)), 0.06);
+        let mut chart = linear_chart(root, self.title, "test run", self.ylabel, xr, yr)?;
+        draw_bands(&mut chart, self.series)?;
+        for (k, (idx, curve)) in curves.iter().enumerate() {
+            let c = series_color(*idx);
+            for (r, run) in finite_runs(curve.iter().copied()).into_iter().enumerate() {
+                let ann = chart
+                    .draw_series(LineSeries::new(run, c.mix(0.55).stroke_width(1)))
+                    .map_err(pe)?;
+                if k == 0 && r == 0 {
+                    ann.label("single seed (thin)").legend(|(x, y)| {
+                        PathElement::new(
+                            vec![(x, y), (x + 22, y)],
+                            RGBColor(120, 120, 120).stroke_width(1),
+                        )
+                    });
+                }
+            }
+        }
+        draw_legend(&mut chart, legend_corner(&pts, xr, yr))?;
+        Ok(())
+    }
+}
+
+/// Moving-window σ-quantile of test returns: per β the median across seeds
+/// (thick line) with a translucent CI band, plus one seed's curve per β
+/// drawn thin in the same colour. x = test-run index.
+///
+/// A `one_seed` entry is coloured like the band with the same label (or,
+/// failing that, the band at the same position) and drawn against that
+/// band's `x` when the lengths agree, otherwise against `1, 2, …`.
+pub fn fig_moving_quantile(
+    path_stem: &Path,
+    series: &[Band],
+    one_seed: &[(String, Vec<f64>)],
+    title: &str,
+    ylabel: &str,
+) -> Result<()> {
+    let fig = MovingQuantileFig {
+        series,
+        one_seed,
+        title,
+        ylabel,
+    };
+    render_both(path_stem, SIZE, &fig).map(|_| ())
+}
+
+// ---------------------------------------------------------------------------
+// 2. Lower tail (ECDF, log y)
+// ---------------------------------------------------------------------------
+
+struct LowerTailFig<'a> {
+    ecdfs: &'a [(String, Vec<(f64, f64)>)],
+    title: &'a str,
+    xlabel: &'a str,
+    ylabel: &'a str,
+}
+
+impl Figure for LowerTailFig<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        let clean: Vec<Vec<(f64, f64)>> = self
+            .ecdfs
+            .iter()
+            .map(|(_, pts)| {
+                let mut v: Vec<(f64, f64)> = pts
+                    .iter()
+                    .copied()
+                    .filter(|&(x, y)| x.is_finite() && y.is_finite() && y > 0.0)
+                    .collect();
+                v.sort_by(|a, b| a.0.total_cmp(&b.0));
+                v
+            })
+            .collect();
+        let all: Vec<(f64, f64)> = clean.iter().flatten().copied().collect();
+        let xr = padded(finite_range(all.iter().map(|p| p.0)), 0.03);
+        let (ymin, ymax) = finite_range(all.iter().map(|p| p.1)).unwrap_or((1e-4, 1.0));
+        let y_lo = 10f64.powf(ymin.log10().floor()).min(1e-4);
+        let y_hi = if ymax > 1.0 {
+            10f64.powf(ymax.log10().ceil())
+        } else {
+            1.0
+        };
+
+        let mut chart = ChartBuilder::on(root)
+            .caption(self.title, (FONT, 24))
+            .margin(14)
+            .margin_right(34)
+            .x_label_area_size(52)
+            .y_label_area_size(72)
+            .build_cartesian_2d(xr.0..xr.1, (y_lo..y_hi).log_scale())
+            .map_err(pe)?;
+        chart
+            .configure_mesh()
+            .x_desc(self.xlabel)
+            .y_desc(self.ylabel)
+            .label_style((FONT, 16))
+            .axis_desc_style((FONT, 18))
+            .light_line_style(RGBColor(246, 246, 246))
+            .bold_line_style(RGBColor(220, 220, 220))
+            .x_label_formatter(&|v: &f64| fmt_tick(*v))
+            .x_labels(10)
+            .y_label_formatter(&|y: &f64| fmt_log_tick(*y))
+            .draw()
+            .map_err(pe)?;
+
+        for (i, ((label, _), pts)) in self.ecdfs.iter().zip(&clean).enumerate() {
+            let c = series_color(i);
+            // Right-continuous step function through the points, extended
+            // to the right edge at the last level.
+            let mut step = Vec::with_capacity(2 * pts.len() + 1);
+            for (k, &(x, y)) in pts.iter().enumerate() {
+                if k > 0 {
+                    step.push((x, pts[k - 1].1));
+                }
+                step.push((x, y));
+            }
+            let legend_label = if pts.is_empty() {
+                format!("{label} (no data)")
+            } else {
+                label.clone()
+            };
+            chart
+                .draw_series(LineSeries::new(step, c.stroke_width(2)))
+                .map_err(pe)?
+                .label(legend_label)
+                .legend(move |(x, y)| {
+                    EmptyElement::at((x, y))
+                        + PathElement::new(vec![(0, 0), (22, 0)], c.stroke_width(2))
+                        + Circle::new((11, 0), 3, c.filled())
+                });
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))
+                .map_err(pe)?;
+        }
+        // Legend placement on the log scale.
+        let norm_pts: Vec<(f64, f64)> = all.iter().map(|&(x, y)| (x, y.log10())).collect();
+        let pos = legend_corner(&norm_pts, xr, (y_lo.log10(), y_hi.log10()));
+        draw_legend(&mut chart, pos)?;
+        Ok(())
+    }
+}
+
+/// Lower tail of the test-return distribution: per β, the empirical CDF
+/// points `(return, P̂(R ≤ return))` (or counts) below the median, drawn as a
+/// right-continuous step function with markers on a log y axis. The y range
+/// is at least `1e-4..1` (extended down to the smallest positive value, and
+/// up to the next power of ten for counts > 1). Non-positive y are skipped.
+pub fn fig_lower_tail(
+    path_stem: &Path,
+    ecdfs: &[(String, Vec<(f64, f64)>)],
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+) -> Result<()> {
+    let fig = LowerTailFig {
+        ecdfs,
+        title,
+        xlabel,
+        ylabel,
+    };
+    render_both(path_stem, SIZE, &fig).map(|_| ())
+}
+
+// ---------------------------------------------------------------------------
+// 3. Training curves
+// ---------------------------------------------------------------------------
+
+struct BandsFig<'a> {
+    series: &'a [Band],
+    title: &'a str,
+    xlabel: &'a str,
+    ylabel: &'a str,
+}
+
+impl Figure for BandsFig<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        let pts = band_points(self.series);
+        let xr = padded(finite_range(pts.iter().map(|p| p.0)), 0.0);
+        let yr = padded(finite_range(pts.iter().map(|p| p.1)), 0.05);
+        let mut chart = linear_chart(root, self.title, self.xlabel, self.ylabel, xr, yr)?;
+        draw_bands(&mut chart, self.series)?;
+        draw_legend(&mut chart, legend_corner(&pts, xr, yr))?;
+        Ok(())
+    }
+}
+
+/// Training curves: per β the mean training return per episode (`median`
+/// field of the [`Band`]) with its CI band.
+pub fn fig_training(
+    path_stem: &Path,
+    series: &[Band],
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+) -> Result<()> {
+    let fig = BandsFig {
+        series,
+        title,
+        xlabel,
+        ylabel,
+    };
+    render_both(path_stem, SIZE, &fig).map(|_| ())
+}
+
+// ---------------------------------------------------------------------------
+// 4. Statistic vs a parameter (e.g. tail quantile vs pole length)
+// ---------------------------------------------------------------------------
+
+struct VsParamFig<'a> {
+    series: &'a [ParamSeries],
+    xlabel: &'a str,
+    ylabel: &'a str,
+    title: &'a str,
+}
+
+impl Figure for VsParamFig<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        let xs = finite_range(self.series.iter().flat_map(|s| s.1.iter().map(|p| p.0)));
+        let span = xs.map(|(a, b)| b - a).filter(|s| *s > 0.0).unwrap_or(1.0);
+        let k = self.series.len();
+        // Horizontal dodge so overlapping error bars stay readable.
+        let dodge = |i: usize| (i as f64 - (k as f64 - 1.0) / 2.0) * 0.012 * span;
+        let pts: Vec<(f64, f64)> = self
+            .series
+            .iter()
+            .enumerate()
+            .flat_map(|(i, s)| {
+                s.1.iter().flat_map(move |p| {
+                    [
+                        (p.0 + dodge(i), p.1),
+                        (p.0 + dodge(i), p.2),
+                        (p.0 + dodge(i), p.3),
+                    ]
+                })
+            })
+            .filter(|p| p.0.is_finite() && p.1.is_finite())
+            .collect();
+        let xr = padded(finite_range(pts.iter().map(|p| p.0)), 0.06);
+        let yr = padded(finite_range(pts.iter().map(|p| p.1)), 0.08);
+        let mut chart = linear_chart(root, self.title, self.xlabel, self.ylabel, xr, yr)?;
+        for (i, (label, data)) in self.series.iter().enumerate() {
+            let c = series_color(i);
+            let d = dodge(i);
+            let mut sorted: Vec<ParamPoint> = data.clone();
+            sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
+            // Error bars (vertical line + caps), drawn where lo/hi are finite.
+            for &(x, _, lo, hi) in &sorted {
+                if !(x.is_finite() && lo.is_finite() && hi.is_finite()) {
+                    continue;
+                }
+                let x = x + d;
+                chart
+                    .draw_series([
+                        EmptyElement::at((x, lo))
+                            + PathElement::new(vec![(-5, 0), (5, 0)], c.stroke_width(2)),
+                        EmptyElement::at((x, hi))
+                            + PathElement::new(vec![(-5, 0), (5, 0)], c.stroke_width(2)),
+                    ])
+                    .map_err(pe)?;
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(x, lo), (x, hi)],
+                        c.stroke_width(2),
+                    )))
+                    .map_err(pe)?;
+            }
+            let line: Vec<(f64, f64)> = sorted.iter().map(|p| (p.0 + d, p.1)).collect();
+            let runs = finite_runs(line.iter().copied());
+            let mut first = true;
+            for run in &runs {
+                let ann = chart
+                    .draw_series(LineSeries::new(run.iter().copied(), c.stroke_width(2)))
+                    .map_err(pe)?;
+                if first {
+                    ann.label(label.clone()).legend(move |(x, y)| {
+                        EmptyElement::at((x, y))
+                            + PathElement::new(vec![(0, 0), (22, 0)], c.stroke_width(2))
+                            + Circle::new((11, 0), 4, c.filled())
+                    });
+                    first = false;
+                }
+                chart
+                    .draw_series(run.iter().map(|&p| Circle::new(p, 5, c.filled())))
+                    .map_err(pe)?;
+            }
+            if runs.is_empty() {
+                chart
+                    .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+                    .map_err(pe)?
+                    .label(format!("{label} (no data)"))
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(2))
+                    });
+            }
+        }
+        draw_legend(&mut chart, legend_corner(&pts, xr, yr))?;
+        Ok(())
+    }
+}
+
+/// A statistic vs a parameter (e.g. tail quantile vs pole length) per β:
+/// each point `(x, point, lo, hi)` is drawn as a marker with a vertical
+/// error bar `lo..hi`, joined by lines in x order. Series are dodged
+/// horizontally by ±1.2% of the x span per series so bars do not overlap.
+/// Points with NaN `x`/`point` are skipped (bars need finite `lo` and `hi`).
+pub fn fig_vs_param(
+    path_stem: &Path,
+    series: &[ParamSeries],
+    xlabel: &str,
+    ylabel: &str,
+    title: &str,
+) -> Result<()> {
+    let fig = VsParamFig {
+        series,
+        xlabel,
+        ylabel,
+        title,
+    };
+    render_both(path_stem, SIZE, &fig).map(|_| ())
+}
+
+// ---------------------------------------------------------------------------
+// Tests
+// ---------------------------------------------------------------------------
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic pseudo-noise in [-1, 1].
+    fn noise(i: usize, salt: u64) -> f64 {
+        let mut z = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ salt.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z ^= z >> 31;
+        z = z.wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 29;
+        (z >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+
+    fn labels() -> [String; 3] {
+        [
+            "β = −0.01".to_string(),
+            "β = 0".to_string(),
+            "β = +0.01".to_string(),
+        ]
+    }
+
+    fn synthetic_moving() -> (Vec<Band>, Vec<(String, Vec<f64>)>) {
+        let n = 481;
+        let mut bands = Vec::new();
+        let mut one = Vec::new();
+        for (k, label) in labels().into_iter().enumerate() {
+            let base = [60.0, 90.0, 120.0][k];
+            let x: Vec<f64> = (0..n).map(|i| (i + 20) as f64).collect();
+            let median: Vec<f64> = (0..n)
+                .map(|i| {
+                    base + 30.0 * (i as f64 / 90.0 + k as f64).sin() + 4.0 * noise(i, k as u64)
+                })
+                .collect();
+            let lo = median
+                .iter()
+                .enumerate()
+                .map(|(i, m)| m - 12.0 - 3.0 * noise(i, 10 + k as u64).abs())
+                .collect();
+            let hi = median
+                .iter()
+                .enumerate()
+                .map(|(i, m)| m + 12.0 + 3.0 * noise(i, 20 + k as u64).abs())
+                .collect();
+            let seed: Vec<f64> = median
+                .iter()
+                .enumerate()
+                .map(|(i, m)| m + 25.0 * noise(i, 30 + k as u64))
+                .collect();
+            one.push((label.clone(), seed));
+            bands.push(Band {
+                label,
+                x,
+                median,
+                lo,
+                hi,
+            });
+        }
+        (bands, one)
+    }
+
+    fn synthetic_training() -> Vec<Band> {
+        let n = 1000;
+        labels()
+            .into_iter()
+            .enumerate()
+            .map(|(k, label)| {
+                let x: Vec<f64> = (1..=n).map(|i| i as f64).collect();
+                let rate = [250.0, 180.0, 140.0][k];
+                let median: Vec<f64> = (0..n)
+                    .map(|i| {
+                        10.0 + 180.0 * (1.0 - (-(i as f64) / rate).exp()) + 5.0 * noise(i, k as u64)
+                    })
+                    .collect();
+                let lo = median.iter().map(|m| m - 15.0).collect();
+                let hi = median.iter().map(|m| (m + 15.0f64).min(200.0)).collect();
+                Band {
+                    label,
+                    x,
+                    median,
+                    lo,
+                    hi,
+                }
+            })
+            .collect()
+    }
+
+    fn synthetic_ecdfs() -> Vec<(String, Vec<(f64, f64)>)> {
+        labels()
+            .into_iter()
+            .enumerate()
+            .map(|(k, label)| {
+                // Returns 1..200 with a fat lower tail that shrinks with k.
+                let n = 50_000;
+                let xs: Vec<f64> = (0..n)
+                    .map(|i| {
+                        let u = (noise(i, 100 + k as u64) + 1.0) / 2.0;
+                        let v = 200.0 * u.powf(0.08 + 0.06 * k as f64);
+                        v.ceil().clamp(1.0, 200.0)
+                    })
+                    .collect();
+                let med = super::super::stats::median(&xs);
+                let e = super::super::stats::ecdf(&xs)
+                    .into_iter()
+                    .filter(|p| p.0 < med)
+                    .collect();
+                (label, e)
+            })
+            .collect()
+    }
+
+    fn synthetic_vs_param() -> Vec<ParamSeries> {
+        labels()
+            .into_iter()
+            .enumerate()
+            .map(|(k, label)| {
+                let pts = [0.25, 0.5, 0.75, 1.0, 1.5, 2.0]
+                    .iter()
+                    .enumerate()
+                    .map(|(j, &len)| {
+                        let p = 150.0 - 40.0 * len + 15.0 * k as f64 + 5.0 * noise(j, k as u64);
+                        let w = 8.0 + 4.0 * noise(j, 50 + k as u64).abs();
+                        if k == 1 && j == 2 {
+                            (len, f64::NAN, f64::NAN, f64::NAN) // skipped point
+                        } else {
+                            (len, p, p - w, p + w)
+                        }
+                    })
+                    .collect();
+                (label, pts)
+            })
+            .collect()
+    }
+
+    fn check(stem: &Path) {
+        let png = with_suffix(stem, "png");
+        let svg = with_suffix(stem, "svg");
+        let png_len = std::fs::metadata(&png).expect("png written").len();
+        assert!(
+            png_len > 5 * 1024,
+            "{} is only {png_len} bytes",
+            png.display()
+        );
+        let svg_text = std::fs::read_to_string(&svg).expect("svg written");
+        assert!(svg_text.contains("<svg"), "{} is not an SVG", svg.display());
+        assert!(svg_text.contains("<text"), "{} has no text", svg.display());
+        // Keep copies for eyeballing when asked to.
+        if let Ok(dir) = std::env::var("RSEM_PLOT_SAMPLES") {
+            std::fs::create_dir_all(&dir).unwrap();
+            let name = stem.file_name().unwrap().to_string_lossy().to_string();
+            std::fs::copy(&png, Path::new(&dir).join(format!("{name}.png"))).unwrap();
+            std::fs::copy(&svg, Path::new(&dir).join(format!("{name}.svg"))).unwrap();
+        }
+    }
+
+    #[test]
+    fn tick_formatting() {
+        assert_eq!(fmt_tick(150.0), "150");
+        assert_eq!(fmt_tick(0.0), "0");
+        assert_eq!(fmt_tick(-0.0), "0");
+        assert_eq!(fmt_tick(0.25), "0.25");
+        assert_eq!(fmt_tick(1.5), "1.5");
+        assert_eq!(fmt_tick(-0.01), "-0.01");
+        assert_eq!(fmt_tick(0.30000000000000004), "0.3");
+        assert_eq!(fmt_tick(12.25), "12.25");
+        assert_eq!(fmt_tick(2.5e-5), "0.000025");
+        assert_eq!(fmt_log_tick(1.0), "10⁰");
+        assert_eq!(fmt_log_tick(1e-4), "10⁻⁴");
+        assert_eq!(fmt_log_tick(100.0), "10²");
+        assert_eq!(fmt_log_tick(0.5), "0.5");
+    }
+
+    #[test]
+    fn suffix_keeps_dots() {
+        assert_eq!(
+            with_suffix(Path::new("out/q_beta0.01"), "png"),
+            PathBuf::from("out/q_beta0.01.png")
+        );
+    }
+
+    #[test]
+    fn font_registers() {
+        ensure_font().unwrap();
+        ensure_font().unwrap();
+    }
+
+    #[test]
+    fn renders_moving_quantile() {
+        let dir = tempfile::tempdir().unwrap();
+        let (bands, one) = synthetic_moving();
+        let stem = dir.path().join("moving_quantile");
+        fig_moving_quantile(
+            &stem,
+            &bands,
+            &one,
+            "Moving-window 0.05-quantile of test returns (window 20)",
+            "0.05-quantile of return",
+        )
+        .unwrap();
+        check(&stem);
+    }
+
+    #[test]
+    fn renders_lower_tail() {
+        let dir = tempfile::tempdir().unwrap();
+        let stem = dir.path().join("lower_tail");
+        fig_lower_tail(
+            &stem,
+            &synthetic_ecdfs(),
+            "Lower tail of test returns",
+            "return",
+            "P(R ≤ x)",
+        )
+        .unwrap();
+        check(&stem);
+    }
+
+    #[test]
+    fn renders_training() {
+        let dir = tempfile::tempdir().unwrap();
+        let stem = dir.path().join("training");
+        fig_training(
+            &stem,
+            &synthetic_training(),
+            "Training return (mean over seeds, 95% CI)",
+            "episode",
+            "return",
+        )
+        .unwrap();
+        check(&stem);
+    }
+
+    #[test]
+    fn renders_vs_param() {
+        let dir = tempfile::tempdir().unwrap();
+        let stem = dir.path().join("vs_pole_length");
+        fig_vs_param(
+            &stem,
+            &synthetic_vs_param(),
+            "pole length",
+            "0.05-quantile of test return",
+            "Tail quantile vs pole length",
+        )
+        .unwrap();
+        check(&stem);
+    }
+
+    #[test]
+    fn empty_and_nan_inputs_do_not_panic() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path();
+        fig_moving_quantile(&p.join("a"), &[], &[], "empty", "y").unwrap();
+        let nan_band = Band {
+            label: "nan".into(),
+            x: vec![1.0, 2.0, 3.0, 4.0],
+            median: vec![f64::NAN, 2.0, f64::NAN, 3.0],
+            lo: vec![0.0, 1.0, 1.0, f64::NAN],
+            hi: vec![1.0, 3.0, 3.0, 4.0],
+        };
+        let all_nan = Band {
+            label: "all nan".into(),
+            x: vec![1.0, 2.0],
+            median: vec![f64::NAN; 2],
+            lo: vec![f64::NAN; 2],
+            hi: vec![f64::NAN; 2],
+        };
+        let ragged = Band {
+            label: "ragged".into(),
+            x: vec![1.0, 2.0, 3.0],
+            median: vec![1.0],
+            lo: vec![],
+            hi: vec![2.0],
+        };
+        let bands = [nan_band, all_nan, ragged];
+        fig_moving_quantile(
+            &p.join("b"),
+            &bands,
+            &[("nan".into(), vec![f64::NAN, 1.0, 2.0])],
+            "nan",
+            "y",
+        )
+        .unwrap();
+        fig_training(&p.join("c"), &bands, "t", "x", "y").unwrap();
+        fig_training(&p.join("c2"), &[], "t", "x", "y").unwrap();
+        fig_lower_tail(&p.join("d"), &[], "t", "x", "y").unwrap();
+        fig_lower_tail(
+            &p.join("e"),
+            &[
+                (
+                    "z".into(),
+                    vec![(1.0, 0.0), (f64::NAN, 0.1), (2.0, f64::NAN)],
+                ),
+                ("one".into(), vec![(3.0, 0.5)]),
+            ],
+            "t",
+            "x",
+            "y",
+        )
+        .unwrap();
+        fig_vs_param(&p.join("f"), &[], "x", "y", "t").unwrap();
+        fig_vs_param(
+            &p.join("g"),
+            &[(
+                "n".into(),
+                vec![(f64::NAN, 1.0, 0.0, 2.0), (1.0, f64::NAN, 0.0, 1.0)],
+            )],
+            "x",
+            "y",
+            "t",
+        )
+        .unwrap();
+        fig_vs_param(
+            &p.join("h"),
+            &[("single".into(), vec![(1.0, 5.0, 4.0, 6.0)])],
+            "x",
+            "y",
+            "t",
+        )
+        .unwrap();
+        // Counts (> 1) on the log axis.
+        fig_lower_tail(
+            &p.join("i"),
+            &[("counts".into(), vec![(1.0, 1.0), (5.0, 40.0), (9.0, 250.0)])],
+            "t",
+            "x",
+            "count",
+        )
+        .unwrap();
+        for s in ["a", "b", "c", "c2", "d", "e", "f", "g", "h", "i"] {
+            assert!(with_suffix(&p.join(s), "png").exists());
+            assert!(with_suffix(&p.join(s), "svg").exists());
+        }
+    }
+}
