@@ -11,6 +11,7 @@ pub mod cartpole;
 pub mod config;
 pub mod em;
 pub mod evaluate;
+pub mod grid;
 pub mod optim;
 pub mod policy;
 pub mod real;
