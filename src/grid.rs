@@ -490,6 +490,13 @@ pub struct RunSpec {
 impl Grid {
     /// Parse and validate a grid file's text. `file` is used in error messages.
     pub fn parse(text: &str, file: &str) -> Result<Grid, GridError> {
+        // A resolved grid (`DIR/grid.yaml`) is accepted too, so a dataset can be resumed
+        // or completed from its own directory.
+        if let Ok(serde_norway::Value::Mapping(m)) = serde_norway::from_str(text) {
+            if m.contains_key("base") && m.contains_key("axes") {
+                return Self::parse_resolved(text, file);
+            }
+        }
         let raw: GridFile = serde_norway::from_str(text).map_err(|e| {
             let loc = e
                 .location()
@@ -576,6 +583,25 @@ impl Grid {
                     .collect::<Vec<_>>()
                     .join(", ");
                 err(format!("run {} ({where_}): {m}", r.run_id))
+            })?;
+        }
+        Ok(grid)
+    }
+
+    fn parse_resolved(text: &str, file: &str) -> Result<Grid, GridError> {
+        let grid: Grid = serde_norway::from_str(text).map_err(|e| GridError {
+            file: file.to_string(),
+            loc: e
+                .location()
+                .map(|l| format!(":{}:{}", l.line(), l.column()))
+                .unwrap_or_default(),
+            msg: format!("not a valid resolved grid: {e}"),
+        })?;
+        for r in grid.runs() {
+            r.config.check().map_err(|m| GridError {
+                file: file.to_string(),
+                loc: String::new(),
+                msg: format!("run {}: {m}", r.run_id),
             })?;
         }
         Ok(grid)

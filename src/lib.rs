@@ -8,6 +8,7 @@
 //! Parquet dataset ([`store`]), which [`report`] turns into tail statistics and figures.
 
 pub mod cartpole;
+pub mod cli;
 pub mod config;
 pub mod em;
 pub mod evaluate;
@@ -15,5 +16,8 @@ pub mod grid;
 pub mod optim;
 pub mod policy;
 pub mod real;
+pub mod record;
 pub mod report;
 pub mod rng;
+pub mod store;
+pub mod sweep;

@@ -1,0 +1,833 @@
+//! Streaming loader for an rsem dataset directory (see [`crate::report`] for
+//! the layout).
+//!
+//! Each Parquet file is read batch by batch with only the needed columns
+//! projected; rows are folded into compact per-run vectors (`f32` returns
+//! indexed by `test_episode` / `episode`), so the Arrow batches are dropped as
+//! soon as they are consumed and the memory held is about 4 bytes per test
+//! episode and per training episode (1.5 M test rows ≈ 6 MB). Row order and
+//! the split of a run's rows over part files do not matter.
+//!
+//! Returns are stored as `f32`: cart-pole returns are integers (≤ 2²⁴), which
+//! `f32` holds exactly; values that are not exactly representable are counted
+//! in [`Dataset::inexact_values`] and reported as a warning.
+
+use std::collections::{HashMap, HashSet};
+use std::fmt;
+use std::fs::File;
+use std::hash::{Hash, Hasher};
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, bail, Context, Result};
+use arrow_array::cast::AsArray;
+use arrow_array::types::{
+    Float32Type, Float64Type, Int16Type, Int32Type, Int64Type, Int8Type, UInt16Type, UInt32Type,
+    UInt64Type, UInt8Type,
+};
+use arrow_array::{Array, ArrayRef, RecordBatch};
+use arrow_schema::DataType;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use parquet::arrow::ProjectionMask;
+
+/// Footer key holding the JSON list of axis names in grid order.
+pub const META_AXES: &str = "rsem.axes";
+/// Footer key holding the resolved grid as JSON.
+pub const META_CONFIG: &str = "rsem.config";
+/// Footer key holding the version of rsem that wrote the file.
+pub const META_VERSION: &str = "rsem.version";
+
+/// Rows per Arrow batch while streaming.
+const BATCH_SIZE: usize = 16 * 1024;
+
+/// The value of one grid axis for one run.
+#[derive(Debug, Clone)]
+pub enum AxisValue {
+    Float(f64),
+    UInt(u64),
+    Int(i64),
+    Bool(bool),
+    Str(String),
+}
+
+impl AxisValue {
+    fn rank(&self) -> u8 {
+        match self {
+            AxisValue::Bool(_) => 0,
+            AxisValue::UInt(_) => 1,
+            AxisValue::Int(_) => 2,
+            AxisValue::Float(_) => 3,
+            AxisValue::Str(_) => 4,
+        }
+    }
+
+    /// The value as `f64` for numeric axes.
+    pub fn as_f64(&self) -> Option<f64> {
+        match *self {
+            AxisValue::Float(v) => Some(v),
+            AxisValue::UInt(v) => Some(v as f64),
+            AxisValue::Int(v) => Some(v as f64),
+            _ => None,
+        }
+    }
+
+    /// As JSON (numbers stay numbers).
+    pub fn to_json(&self) -> serde_json::Value {
+        match self {
+            AxisValue::Float(v) => serde_json::Number::from_f64(normalize_zero(*v))
+                .map(serde_json::Value::Number)
+                .unwrap_or(serde_json::Value::Null),
+            AxisValue::UInt(v) => serde_json::Value::from(*v),
+            AxisValue::Int(v) => serde_json::Value::from(*v),
+            AxisValue::Bool(v) => serde_json::Value::Bool(*v),
+            AxisValue::Str(s) => serde_json::Value::String(s.clone()),
+        }
+    }
+}
+
+/// `-0.0` → `0.0` (so β = −0 prints and compares as 0).
+pub fn normalize_zero(v: f64) -> f64 {
+    if v == 0.0 {
+        0.0
+    } else {
+        v
+    }
+}
+
+impl PartialEq for AxisValue {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other) == std::cmp::Ordering::Equal
+    }
+}
+impl Eq for AxisValue {}
+
+impl PartialOrd for AxisValue {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for AxisValue {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        use AxisValue::*;
+        match (self, other) {
+            (Float(a), Float(b)) => normalize_zero(*a).total_cmp(&normalize_zero(*b)),
+            (UInt(a), UInt(b)) => a.cmp(b),
+            (Int(a), Int(b)) => a.cmp(b),
+            (Bool(a), Bool(b)) => a.cmp(b),
+            (Str(a), Str(b)) => a.cmp(b),
+            _ => self.rank().cmp(&other.rank()),
+        }
+    }
+}
+
+impl Hash for AxisValue {
+    fn hash<H: Hasher>(&self, state: &mut H) {
+        self.rank().hash(state);
+        match self {
+            AxisValue::Float(v) => normalize_zero(*v).to_bits().hash(state),
+            AxisValue::UInt(v) => v.hash(state),
+            AxisValue::Int(v) => v.hash(state),
+            AxisValue::Bool(v) => v.hash(state),
+            AxisValue::Str(s) => s.hash(state),
+        }
+    }
+}
+
+impl fmt::Display for AxisValue {
+    /// Floats in Rust's shortest round-trip form (`0.01`, `-0.5`, `0`), the
+    /// rest as is.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            AxisValue::Float(v) => write!(f, "{}", normalize_zero(*v)),
+            AxisValue::UInt(v) => write!(f, "{v}"),
+            AxisValue::Int(v) => write!(f, "{v}"),
+            AxisValue::Bool(v) => write!(f, "{v}"),
+            AxisValue::Str(s) => write!(f, "{s}"),
+        }
+    }
+}
+
+/// A test-time model (cart-pole physics) as found in `test_returns`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelInfo {
+    pub index: u32,
+    pub length: f64,
+    pub masspole: f64,
+    pub masscart: f64,
+    pub force_mag: f64,
+}
+
+impl ModelInfo {
+    /// The physics parameters in column order (`length`, `masspole`,
+    /// `masscart`, `force_mag`).
+    pub fn params(&self) -> [f64; 4] {
+        [self.length, self.masspole, self.masscart, self.force_mag]
+    }
+}
+
+/// Column names of [`ModelInfo::params`] (without the `model_` prefix).
+pub const MODEL_PARAMS: [&str; 4] = ["length", "masspole", "masscart", "force_mag"];
+
+/// One run with its data (status ok, or absent from the runs table).
+#[derive(Debug, Clone)]
+pub struct Run {
+    pub run_id: u64,
+    /// Axis values in [`Dataset::axes`] order.
+    pub axes: Vec<AxisValue>,
+    /// Test returns per model index, ordered by `test_episode`; sorted by
+    /// model index.
+    pub test: Vec<(u32, Vec<f32>)>,
+    /// Training returns ordered by `episode` (empty without train curves).
+    pub train: Vec<f32>,
+}
+
+/// A run known only from the runs table (diverged, or ok without test data).
+#[derive(Debug, Clone)]
+pub struct RunMeta {
+    pub run_id: u64,
+    pub axes: Vec<AxisValue>,
+}
+
+/// Everything the report needs from a dataset directory.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    pub dir: PathBuf,
+    /// Axis names in grid order (from the `rsem.axes` footer key).
+    pub axes: Vec<String>,
+    /// `rsem.config` of the first test_returns file, if parseable.
+    pub config: Option<serde_json::Value>,
+    /// `rsem.version` of the first test_returns file.
+    pub version: Option<String>,
+    /// Runs with test data, sorted by `run_id`.
+    pub runs: Vec<Run>,
+    /// Runs with status `diverged` (skipped).
+    pub diverged: Vec<RunMeta>,
+    /// Runs with status `ok` in the runs table but no test returns.
+    pub missing: Vec<RunMeta>,
+    /// Test models, sorted by index.
+    pub models: Vec<ModelInfo>,
+    /// Whether a runs table (`runs.parquet` or `runs/*.parquet`) was found.
+    pub has_runs_table: bool,
+    /// Whether `train_curves/*.parquet` was found.
+    pub has_train_curves: bool,
+    /// Number of parquet files read per table: (test, train, runs).
+    pub n_files: (usize, usize, usize),
+    /// Return values that `f32` does not hold exactly.
+    pub inexact_values: usize,
+    /// Test / train rows of diverged runs that were skipped.
+    pub skipped_rows: usize,
+}
+
+/// The `*.parquet` files of `dir`, sorted by name (empty if `dir` is absent).
+fn parquet_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    if !dir.is_dir() {
+        return Ok(Vec::new());
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot list {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file() && p.extension().is_some_and(|e| e == "parquet"))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// An opened file: its reader builder and footer metadata.
+struct Opened {
+    path: PathBuf,
+    builder: ParquetRecordBatchReaderBuilder<File>,
+    axes: Vec<String>,
+    config: Option<String>,
+    version: Option<String>,
+}
+
+fn open(path: &Path) -> Result<Opened> {
+    let file = File::open(path).with_context(|| format!("cannot open {}", path.display()))?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file)
+        .with_context(|| format!("{} is not a readable Parquet file", path.display()))?;
+    let kv: HashMap<String, Option<String>> = builder
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .map(|v| v.iter().map(|k| (k.key.clone(), k.value.clone())).collect())
+        .unwrap_or_default();
+    let axes_json = kv.get(META_AXES).cloned().flatten().ok_or_else(|| {
+        anyhow!(
+            "{} is not part of an rsem dataset: its Parquet footer has no `{META_AXES}` \
+             key-value metadata",
+            path.display()
+        )
+    })?;
+    let axes: Vec<String> = serde_json::from_str(&axes_json).with_context(|| {
+        format!(
+            "{}: footer key `{META_AXES}` is not a JSON list of strings: {axes_json:?}",
+            path.display()
+        )
+    })?;
+    Ok(Opened {
+        path: path.to_path_buf(),
+        builder,
+        axes,
+        config: kv.get(META_CONFIG).cloned().flatten(),
+        version: kv.get(META_VERSION).cloned().flatten(),
+    })
+}
+
+impl Opened {
+    /// Stream the file with only `columns` projected (all must exist).
+    fn read(
+        self,
+        columns: &[&str],
+        mut f: impl FnMut(&RecordBatch, &Path) -> Result<()>,
+    ) -> Result<()> {
+        let schema = self.builder.schema().clone();
+        let mut roots = Vec::with_capacity(columns.len());
+        for c in columns {
+            let idx = schema.index_of(c).map_err(|_| {
+                anyhow!(
+                    "{}: missing column `{c}` (columns present: {})",
+                    self.path.display(),
+                    schema
+                        .fields()
+                        .iter()
+                        .map(|f| f.name().as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            })?;
+            roots.push(idx);
+        }
+        let mask = ProjectionMask::roots(self.builder.parquet_schema(), roots);
+        let reader = self
+            .builder
+            .with_projection(mask)
+            .with_batch_size(BATCH_SIZE)
+            .build()
+            .with_context(|| format!("cannot read {}", self.path.display()))?;
+        for batch in reader {
+            let batch = batch.with_context(|| format!("error reading {}", self.path.display()))?;
+            f(&batch, &self.path)?;
+        }
+        Ok(())
+    }
+}
+
+fn column<'a>(batch: &'a RecordBatch, name: &str, path: &Path) -> Result<&'a ArrayRef> {
+    batch
+        .column_by_name(name)
+        .ok_or_else(|| anyhow!("{}: missing column `{name}`", path.display()))
+}
+
+fn no_nulls(a: &ArrayRef, name: &str, path: &Path) -> Result<()> {
+    if a.null_count() > 0 {
+        bail!("{}: column `{name}` contains nulls", path.display());
+    }
+    Ok(())
+}
+
+/// An unsigned integer column as `u64` (any integer type; negative values
+/// are an error).
+fn u64_values(batch: &RecordBatch, name: &str, path: &Path) -> Result<Vec<u64>> {
+    let a = column(batch, name, path)?;
+    no_nulls(a, name, path)?;
+    macro_rules! unsigned {
+        ($t:ty) => {
+            if let Some(p) = a.as_primitive_opt::<$t>() {
+                return Ok(p.values().iter().map(|&v| v as u64).collect());
+            }
+        };
+    }
+    macro_rules! signed {
+        ($t:ty) => {
+            if let Some(p) = a.as_primitive_opt::<$t>() {
+                return p
+                    .values()
+                    .iter()
+                    .map(|&v| {
+                        u64::try_from(v).map_err(|_| {
+                            anyhow!("{}: negative value in `{name}`", path.display())
+                        })
+                    })
+                    .collect();
+            }
+        };
+    }
+    unsigned!(UInt64Type);
+    unsigned!(UInt32Type);
+    unsigned!(UInt16Type);
+    unsigned!(UInt8Type);
+    signed!(Int64Type);
+    signed!(Int32Type);
+    signed!(Int16Type);
+    signed!(Int8Type);
+    bail!(
+        "{}: column `{name}` has type {}, expected an unsigned integer",
+        path.display(),
+        a.data_type()
+    )
+}
+
+/// A real column as `f64` (nulls become NaN).
+fn f64_values(batch: &RecordBatch, name: &str, path: &Path) -> Result<Vec<f64>> {
+    let a = column(batch, name, path)?;
+    let vals: Vec<f64> = if let Some(p) = a.as_primitive_opt::<Float64Type>() {
+        p.values().to_vec()
+    } else if let Some(p) = a.as_primitive_opt::<Float32Type>() {
+        p.values().iter().map(|&v| f64::from(v)).collect()
+    } else {
+        bail!(
+            "{}: column `{name}` has type {}, expected Float64",
+            path.display(),
+            a.data_type()
+        )
+    };
+    if a.null_count() == 0 {
+        return Ok(vals);
+    }
+    Ok(vals
+        .into_iter()
+        .enumerate()
+        .map(|(i, v)| if a.is_null(i) { f64::NAN } else { v })
+        .collect())
+}
+
+/// The string at `row` of a Utf8-like column.
+fn string_at(a: &dyn Array, row: usize) -> Option<String> {
+    if let Some(s) = a.as_string_opt::<i32>() {
+        return Some(s.value(row).to_string());
+    }
+    if let Some(s) = a.as_string_opt::<i64>() {
+        return Some(s.value(row).to_string());
+    }
+    if let Some(s) = a.as_string_view_opt() {
+        return Some(s.value(row).to_string());
+    }
+    if let Some(d) = a.as_any_dictionary_opt() {
+        let key = d.normalized_keys()[row];
+        return string_at(d.values().as_ref(), key);
+    }
+    None
+}
+
+/// The axis value at `row` of column `name`.
+fn axis_value(batch: &RecordBatch, name: &str, row: usize, path: &Path) -> Result<AxisValue> {
+    let a = column(batch, name, path)?;
+    if a.is_null(row) {
+        bail!("{}: null value in axis column `{name}`", path.display());
+    }
+    macro_rules! prim {
+        ($t:ty, $variant:ident, $conv:ty) => {
+            if let Some(p) = a.as_primitive_opt::<$t>() {
+                return Ok(AxisValue::$variant(<$conv>::from(p.value(row))));
+            }
+        };
+    }
+    prim!(Float64Type, Float, f64);
+    prim!(Float32Type, Float, f64);
+    prim!(UInt64Type, UInt, u64);
+    prim!(UInt32Type, UInt, u64);
+    prim!(UInt16Type, UInt, u64);
+    prim!(UInt8Type, UInt, u64);
+    prim!(Int64Type, Int, i64);
+    prim!(Int32Type, Int, i64);
+    prim!(Int16Type, Int, i64);
+    prim!(Int8Type, Int, i64);
+    if let Some(b) = a.as_boolean_opt() {
+        return Ok(AxisValue::Bool(b.value(row)));
+    }
+    if let Some(s) = string_at(a.as_ref(), row) {
+        return Ok(AxisValue::Str(s));
+    }
+    bail!(
+        "{}: axis column `{name}` has unsupported type {}",
+        path.display(),
+        a.data_type()
+    )
+}
+
+fn axis_values(
+    batch: &RecordBatch,
+    axes: &[String],
+    row: usize,
+    path: &Path,
+) -> Result<Vec<AxisValue>> {
+    axes.iter()
+        .map(|a| axis_value(batch, a, row, path))
+        .collect()
+}
+
+/// A status column's values (`"ok"` / `"diverged"`).
+fn status_values(batch: &RecordBatch, path: &Path) -> Result<Vec<String>> {
+    let a = column(batch, "status", path)?;
+    if !matches!(
+        a.data_type(),
+        DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View | DataType::Dictionary(_, _)
+    ) {
+        bail!(
+            "{}: column `status` has type {}, expected Utf8",
+            path.display(),
+            a.data_type()
+        );
+    }
+    (0..a.len())
+        .map(|i| {
+            string_at(a.as_ref(), i)
+                .ok_or_else(|| anyhow!("{}: unreadable `status` value", path.display()))
+        })
+        .collect()
+}
+
+/// A series indexed by episode: values with NaN for "not seen yet".
+#[derive(Debug, Default)]
+struct Series {
+    values: Vec<f32>,
+    rows: usize,
+}
+
+impl Series {
+    fn set(&mut self, index: usize, v: f64, inexact: &mut usize) {
+        if self.values.len() <= index {
+            self.values.resize(index + 1, f32::NAN);
+        }
+        let x = v as f32;
+        if f64::from(x) != v && !v.is_nan() {
+            *inexact += 1;
+        }
+        self.values[index] = x;
+        self.rows += 1;
+    }
+
+    /// Drop the first `offset` slots and check that the rest is dense, with
+    /// exactly one row per index.
+    fn finish(mut self, offset: usize, what: impl Fn() -> String) -> Result<Vec<f32>> {
+        let offset = offset.min(self.values.len());
+        self.values.drain(..offset);
+        let n = self.values.len();
+        if self.rows > n {
+            bail!(
+                "{}: {} rows for {n} distinct episode indices (duplicate rows?)",
+                what(),
+                self.rows
+            );
+        }
+        if let Some(i) = self.values.iter().position(|v| v.is_nan()) {
+            bail!(
+                "{}: episode index {} is missing or its return is NaN/null",
+                what(),
+                i + offset
+            );
+        }
+        Ok(self.values)
+    }
+}
+
+/// Status of the runs in the runs table: run_id → (axes, diverged).
+type RunsTable = HashMap<u64, (Vec<AxisValue>, bool)>;
+
+fn read_runs_table(dir: &Path, axes: &[String]) -> Result<(Option<RunsTable>, usize)> {
+    let mut files = Vec::new();
+    let single = dir.join("runs.parquet");
+    if single.is_file() {
+        files.push(single);
+    }
+    files.extend(parquet_files(&dir.join("runs"))?);
+    if files.is_empty() {
+        return Ok((None, 0));
+    }
+    let mut table: RunsTable = HashMap::new();
+    let mut cols: Vec<&str> = vec!["run_id", "status"];
+    cols.extend(axes.iter().map(String::as_str));
+    for path in &files {
+        let opened = open(path)?;
+        check_axes(&opened, axes)?;
+        opened.read(&cols, |batch, path| {
+            let ids = u64_values(batch, "run_id", path)?;
+            let status = status_values(batch, path)?;
+            for (row, (&id, st)) in ids.iter().zip(&status).enumerate() {
+                let diverged = match st.as_str() {
+                    "ok" => false,
+                    "diverged" => true,
+                    other => bail!(
+                        "{}: run {id} has unknown status {other:?} (expected \"ok\" or \"diverged\")",
+                        path.display()
+                    ),
+                };
+                let entry = table.entry(id);
+                match entry {
+                    std::collections::hash_map::Entry::Occupied(mut e) => {
+                        // The same run in runs.parquet and a part: diverged wins.
+                        e.get_mut().1 |= diverged;
+                    }
+                    std::collections::hash_map::Entry::Vacant(e) => {
+                        e.insert((axis_values(batch, axes, row, path)?, diverged));
+                    }
+                }
+            }
+            Ok(())
+        })?;
+    }
+    Ok((Some(table), files.len()))
+}
+
+fn check_axes(opened: &Opened, axes: &[String]) -> Result<()> {
+    if opened.axes != axes {
+        bail!(
+            "{}: footer `{META_AXES}` is {:?}, but the test_returns files have {:?}",
+            opened.path.display(),
+            opened.axes,
+            axes
+        );
+    }
+    Ok(())
+}
+
+/// Load the dataset in `dir`. Errors name the path and what is missing when
+/// `dir` is not an rsem dataset.
+pub fn load(dir: &Path) -> Result<Dataset> {
+    if !dir.is_dir() {
+        bail!(
+            "{} is not an rsem dataset: it is not a directory",
+            dir.display()
+        );
+    }
+    let test_dir = dir.join("test_returns");
+    if !test_dir.is_dir() {
+        bail!(
+            "{} is not an rsem dataset: it has no test_returns/ directory",
+            dir.display()
+        );
+    }
+    let test_files = parquet_files(&test_dir)?;
+    if test_files.is_empty() {
+        bail!(
+            "{} is not an rsem dataset: {} contains no *.parquet files",
+            dir.display(),
+            test_dir.display()
+        );
+    }
+
+    // Footer metadata of the first file defines the axes.
+    let first = open(&test_files[0])?;
+    let axes = first.axes.clone();
+    for required in ["beta", "seed"] {
+        if !axes.iter().any(|a| a == required) {
+            bail!(
+                "{}: footer `{META_AXES}` = {:?} lacks the axis `{required}`",
+                first.path.display(),
+                axes
+            );
+        }
+    }
+    let config = first
+        .config
+        .as_deref()
+        .and_then(|c| serde_json::from_str(c).ok());
+    let version = first.version.clone();
+    drop(first);
+
+    let (runs_table, n_runs_files) = read_runs_table(dir, &axes)?;
+    let diverged_ids: HashSet<u64> = runs_table
+        .as_ref()
+        .map(|t| t.iter().filter(|(_, v)| v.1).map(|(&k, _)| k).collect())
+        .unwrap_or_default();
+
+    let mut inexact = 0usize;
+    let mut skipped_rows = 0usize;
+    let mut run_axes: HashMap<u64, Vec<AxisValue>> = HashMap::new();
+    let mut models: HashMap<u32, ModelInfo> = HashMap::new();
+
+    // ---- test returns ----
+    let mut series_index: HashMap<(u64, u32), usize> = HashMap::new();
+    let mut series: Vec<((u64, u32), Series)> = Vec::new();
+    let mut min_test_ep = usize::MAX;
+    let mut test_cols: Vec<&str> = vec!["run_id"];
+    test_cols.extend(axes.iter().map(String::as_str));
+    test_cols.extend([
+        "model",
+        "model_length",
+        "model_masspole",
+        "model_masscart",
+        "model_force_mag",
+        "test_episode",
+        "return",
+    ]);
+    for path in &test_files {
+        let opened = open(path)?;
+        check_axes(&opened, &axes)?;
+        opened.read(&test_cols, |batch, path| {
+            let ids = u64_values(batch, "run_id", path)?;
+            let model = u64_values(batch, "model", path)?;
+            let ep = u64_values(batch, "test_episode", path)?;
+            let ret = f64_values(batch, "return", path)?;
+            let mut last: Option<((u64, u32), usize)> = None;
+            for row in 0..batch.num_rows() {
+                let id = ids[row];
+                if diverged_ids.contains(&id) {
+                    skipped_rows += 1;
+                    continue;
+                }
+                let m = u32::try_from(model[row])
+                    .map_err(|_| anyhow!("{}: `model` out of range", path.display()))?;
+                let key = (id, m);
+                let idx = match last {
+                    Some((k, i)) if k == key => i,
+                    _ => {
+                        let i = match series_index.get(&key) {
+                            Some(&i) => i,
+                            None => {
+                                if !run_axes.contains_key(&id) {
+                                    run_axes.insert(id, axis_values(batch, &axes, row, path)?);
+                                }
+                                if !models.contains_key(&m) {
+                                    let p = |c: &str| -> Result<f64> {
+                                        Ok(f64_values(batch, c, path)?[row])
+                                    };
+                                    models.insert(
+                                        m,
+                                        ModelInfo {
+                                            index: m,
+                                            length: p("model_length")?,
+                                            masspole: p("model_masspole")?,
+                                            masscart: p("model_masscart")?,
+                                            force_mag: p("model_force_mag")?,
+                                        },
+                                    );
+                                }
+                                series.push((key, Series::default()));
+                                series_index.insert(key, series.len() - 1);
+                                series.len() - 1
+                            }
+                        };
+                        last = Some((key, i));
+                        i
+                    }
+                };
+                let e = usize::try_from(ep[row]).unwrap_or(usize::MAX);
+                if e > 10_000_000 {
+                    bail!(
+                        "{}: implausible test_episode {} for run {id}",
+                        path.display(),
+                        ep[row]
+                    );
+                }
+                min_test_ep = min_test_ep.min(e);
+                series[idx].1.set(e, ret[row], &mut inexact);
+            }
+            Ok(())
+        })?;
+    }
+    if series.is_empty() {
+        bail!(
+            "{}: test_returns contains no rows of non-diverged runs",
+            dir.display()
+        );
+    }
+
+    // ---- train curves ----
+    let train_files = parquet_files(&dir.join("train_curves"))?;
+    let mut train: HashMap<u64, Series> = HashMap::new();
+    let mut min_train_ep = usize::MAX;
+    for path in &train_files {
+        let opened = open(path)?;
+        check_axes(&opened, &axes)?;
+        opened.read(&["run_id", "episode", "return"], |batch, path| {
+            let ids = u64_values(batch, "run_id", path)?;
+            let ep = u64_values(batch, "episode", path)?;
+            let ret = f64_values(batch, "return", path)?;
+            let mut last: Option<u64> = None;
+            let mut cur: Option<&mut Series> = None;
+            for row in 0..batch.num_rows() {
+                let id = ids[row];
+                if diverged_ids.contains(&id) {
+                    skipped_rows += 1;
+                    continue;
+                }
+                if last != Some(id) || cur.is_none() {
+                    last = Some(id);
+                    cur = Some(train.entry(id).or_default());
+                }
+                let e = usize::try_from(ep[row]).unwrap_or(usize::MAX);
+                if e > 100_000_000 {
+                    bail!(
+                        "{}: implausible episode {} for run {id}",
+                        path.display(),
+                        ep[row]
+                    );
+                }
+                min_train_ep = min_train_ep.min(e);
+                if let Some(s) = cur.as_deref_mut() {
+                    s.set(e, ret[row], &mut inexact);
+                }
+            }
+            Ok(())
+        })?;
+    }
+
+    // ---- assemble ----
+    let mut by_run: HashMap<u64, Vec<(u32, Vec<f32>)>> = HashMap::new();
+    for ((id, m), s) in series {
+        let v = s.finish(min_test_ep, || {
+            format!("{}: run {id}, model {m}", test_dir.display())
+        })?;
+        by_run.entry(id).or_default().push((m, v));
+    }
+    let mut runs: Vec<Run> = Vec::with_capacity(by_run.len());
+    for (id, mut test) in by_run {
+        test.sort_by_key(|t| t.0);
+        let train_vals = match train.remove(&id) {
+            Some(s) => s.finish(min_train_ep, || {
+                format!("{}: run {id}", dir.join("train_curves").display())
+            })?,
+            None => Vec::new(),
+        };
+        let axes_v = run_axes
+            .remove(&id)
+            .expect("axes are recorded with the first row of a run");
+        runs.push(Run {
+            run_id: id,
+            axes: axes_v,
+            test,
+            train: train_vals,
+        });
+    }
+    runs.sort_by_key(|r| r.run_id);
+
+    let mut diverged = Vec::new();
+    let mut missing = Vec::new();
+    if let Some(table) = runs_table {
+        let have: HashSet<u64> = runs.iter().map(|r| r.run_id).collect();
+        for (id, (ax, div)) in table {
+            if div {
+                diverged.push(RunMeta {
+                    run_id: id,
+                    axes: ax,
+                });
+            } else if !have.contains(&id) {
+                missing.push(RunMeta {
+                    run_id: id,
+                    axes: ax,
+                });
+            }
+        }
+    }
+    diverged.sort_by_key(|r| r.run_id);
+    missing.sort_by_key(|r| r.run_id);
+    let mut models: Vec<ModelInfo> = models.into_values().collect();
+    models.sort_by_key(|m| m.index);
+
+    Ok(Dataset {
+        dir: dir.to_path_buf(),
+        axes,
+        config,
+        version,
+        runs,
+        diverged,
+        missing,
+        models,
+        has_runs_table: n_runs_files > 0,
+        has_train_curves: !train_files.is_empty(),
+        n_files: (test_files.len(), train_files.len(), n_runs_files),
+        inexact_values: inexact,
+        skipped_rows,
+    })
+}

@@ -1,0 +1,296 @@
+//! Arrow schemas of the dataset's three tables and conversion of records into batches.
+//!
+//! Axis columns are typed from the grid's key kinds (β Float64, seed UInt64, integer keys
+//! UInt32, booleans Boolean, enum keys Utf8) so pandas, polars and DuckDB read β as a
+//! number and merge it across files. The golden file `tests/golden/schema.txt` pins these.
+
+use crate::grid::{Grid, Kind, Value};
+use crate::record::RunRecord;
+use arrow_array::builder::{BooleanBuilder, Float64Builder, StringBuilder, UInt32Builder, UInt64Builder};
+use arrow_array::{ArrayRef, RecordBatch};
+use arrow_schema::{DataType, Field, Schema, SchemaRef};
+use std::sync::Arc;
+
+fn axis_type(name: &str, kind: Option<Kind>) -> DataType {
+    if name == "seed" {
+        return DataType::UInt64;
+    }
+    match kind.expect("axis has a kind") {
+        Kind::F64 => DataType::Float64,
+        Kind::U32 => DataType::UInt32,
+        Kind::Bool => DataType::Boolean,
+        Kind::Enum(_) => DataType::Utf8,
+    }
+}
+
+fn axis_fields(grid: &Grid) -> Vec<Field> {
+    grid.axis_names()
+        .iter()
+        .zip(grid.axis_kinds())
+        .map(|(n, k)| Field::new(n, axis_type(n, k), false))
+        .collect()
+}
+
+/// `test_returns`: one row per test episode.
+pub fn test_returns_schema(grid: &Grid) -> SchemaRef {
+    let mut f = vec![Field::new("run_id", DataType::UInt64, false)];
+    f.extend(axis_fields(grid));
+    f.extend([
+        Field::new("model", DataType::UInt32, false),
+        Field::new("model_length", DataType::Float64, false),
+        Field::new("model_masspole", DataType::Float64, false),
+        Field::new("model_masscart", DataType::Float64, false),
+        Field::new("model_force_mag", DataType::Float64, false),
+        Field::new("test_episode", DataType::UInt32, false),
+        Field::new("return", DataType::Float64, false),
+        Field::new("length", DataType::UInt32, false),
+    ]);
+    Arc::new(Schema::new(f))
+}
+
+/// `train_curves`: one row per training episode.
+pub fn train_curves_schema(grid: &Grid) -> SchemaRef {
+    let mut f = vec![Field::new("run_id", DataType::UInt64, false)];
+    f.extend(axis_fields(grid));
+    f.extend([
+        Field::new("episode", DataType::UInt32, false),
+        Field::new("return", DataType::Float64, false),
+        Field::new("length", DataType::UInt32, false),
+    ]);
+    Arc::new(Schema::new(f))
+}
+
+/// `runs`: one row per run, every resolved hyperparameter.
+pub fn runs_schema() -> SchemaRef {
+    use DataType::*;
+    let f = |n: &str, t: DataType| Field::new(n, t, false);
+    Arc::new(Schema::new(vec![
+        f("run_id", UInt64),
+        f("status", Utf8),
+        f("seed", UInt64),
+        f("beta", Float64),
+        f("max_steps", UInt32),
+        f("hidden", UInt32),
+        f("gamma", Float64),
+        f("optimizer", Utf8),
+        f("lr", Float64),
+        f("schedule", Utf8),
+        f("lr_decay", Float64),
+        f("adam_beta1", Float64),
+        f("adam_beta2", Float64),
+        f("adam_eps", Float64),
+        f("episodes_per_iter", UInt32),
+        f("m_steps", UInt32),
+        f("train_episodes", UInt32),
+        f("weighting", Utf8),
+        f("normalize", Boolean),
+        f("reduce", Utf8),
+        f("baseline", Utf8),
+        f("length", Float64),
+        f("masspole", Float64),
+        f("masscart", Float64),
+        f("force_mag", Float64),
+        f("test_episodes", UInt32),
+        f("test_greedy", Boolean),
+        f("test_models", Utf8),
+        f("train_episodes_recorded", UInt32),
+        f("train_env_steps", UInt64),
+        f("test_env_steps", UInt64),
+        f("wall_s", Float64),
+    ]))
+}
+
+/// Builders for the axis columns, appended once per row.
+struct AxisCols {
+    cols: Vec<AxisCol>,
+}
+
+enum AxisCol {
+    F64(Float64Builder),
+    U32(UInt32Builder),
+    U64(UInt64Builder),
+    Bool(BooleanBuilder),
+    Str(StringBuilder),
+}
+
+impl AxisCols {
+    fn new(grid: &Grid) -> Self {
+        let cols = grid
+            .axis_names()
+            .iter()
+            .zip(grid.axis_kinds())
+            .map(|(n, k)| match axis_type(n, k) {
+                DataType::Float64 => AxisCol::F64(Float64Builder::new()),
+                DataType::UInt32 => AxisCol::U32(UInt32Builder::new()),
+                DataType::UInt64 => AxisCol::U64(UInt64Builder::new()),
+                DataType::Boolean => AxisCol::Bool(BooleanBuilder::new()),
+                _ => AxisCol::Str(StringBuilder::new()),
+            })
+            .collect();
+        AxisCols { cols }
+    }
+
+    /// Append `n` copies of this record's axis values.
+    fn append(&mut self, r: &RunRecord, n: usize) {
+        for (c, v) in self.cols.iter_mut().zip(&r.axis_values) {
+            match (c, v) {
+                (AxisCol::U64(b), _) => b.append_value_n(r.config.seed, n),
+                (AxisCol::F64(b), Value::F64(x)) => b.append_value_n(*x, n),
+                (AxisCol::F64(b), Value::U32(x)) => b.append_value_n(*x as f64, n),
+                (AxisCol::U32(b), Value::U32(x)) => b.append_value_n(*x, n),
+                (AxisCol::Bool(b), Value::Bool(x)) => b.append_n(n, *x),
+                (AxisCol::Str(b), Value::Str(s)) => {
+                    for _ in 0..n {
+                        b.append_value(s);
+                    }
+                }
+                (_, v) => unreachable!("axis value {v:?} does not match its column"),
+            }
+        }
+    }
+
+    fn finish(self) -> Vec<ArrayRef> {
+        self.cols
+            .into_iter()
+            .map(|c| -> ArrayRef {
+                match c {
+                    AxisCol::F64(mut b) => Arc::new(b.finish()),
+                    AxisCol::U32(mut b) => Arc::new(b.finish()),
+                    AxisCol::U64(mut b) => Arc::new(b.finish()),
+                    AxisCol::Bool(mut b) => Arc::new(b.finish()),
+                    AxisCol::Str(mut b) => Arc::new(b.finish()),
+                }
+            })
+            .collect()
+    }
+}
+
+/// Rows of `test_returns` for these records.
+pub fn test_returns_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
+    let mut run_id = UInt64Builder::new();
+    let mut axes = AxisCols::new(grid);
+    let (mut model, mut ep, mut len) = (UInt32Builder::new(), UInt32Builder::new(), UInt32Builder::new());
+    let mut ml = Float64Builder::new();
+    let mut mp = Float64Builder::new();
+    let mut mc = Float64Builder::new();
+    let mut mf = Float64Builder::new();
+    let mut ret = Float64Builder::new();
+    for r in recs {
+        for (m, lens) in r.test_lengths.iter().enumerate() {
+            let n = lens.len();
+            let phys = &r.config.test_models[m];
+            run_id.append_value_n(r.run_id, n);
+            axes.append(r, n);
+            model.append_value_n(m as u32, n);
+            ml.append_value_n(phys.length, n);
+            mp.append_value_n(phys.masspole, n);
+            mc.append_value_n(phys.masscart, n);
+            mf.append_value_n(phys.force_mag, n);
+            for (e, &l) in lens.iter().enumerate() {
+                ep.append_value(e as u32);
+                ret.append_value(l as f64);
+                len.append_value(l);
+            }
+        }
+    }
+    let mut cols: Vec<ArrayRef> = vec![Arc::new(run_id.finish())];
+    cols.extend(axes.finish());
+    cols.extend([
+        Arc::new(model.finish()) as ArrayRef,
+        Arc::new(ml.finish()),
+        Arc::new(mp.finish()),
+        Arc::new(mc.finish()),
+        Arc::new(mf.finish()),
+        Arc::new(ep.finish()),
+        Arc::new(ret.finish()),
+        Arc::new(len.finish()),
+    ]);
+    RecordBatch::try_new(test_returns_schema(grid), cols).expect("schema matches")
+}
+
+/// Rows of `train_curves` for these records.
+pub fn train_curves_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
+    let mut run_id = UInt64Builder::new();
+    let mut axes = AxisCols::new(grid);
+    let (mut ep, mut len) = (UInt32Builder::new(), UInt32Builder::new());
+    let mut ret = Float64Builder::new();
+    for r in recs {
+        let n = r.train_lengths.len();
+        run_id.append_value_n(r.run_id, n);
+        axes.append(r, n);
+        for (e, &l) in r.train_lengths.iter().enumerate() {
+            ep.append_value(e as u32);
+            ret.append_value(l as f64);
+            len.append_value(l);
+        }
+    }
+    let mut cols: Vec<ArrayRef> = vec![Arc::new(run_id.finish())];
+    cols.extend(axes.finish());
+    cols.extend([
+        Arc::new(ep.finish()) as ArrayRef,
+        Arc::new(ret.finish()),
+        Arc::new(len.finish()),
+    ]);
+    RecordBatch::try_new(train_curves_schema(grid), cols).expect("schema matches")
+}
+
+fn enum_name<T: serde::Serialize>(v: &T) -> String {
+    match serde_json::to_value(v).expect("serialises") {
+        serde_json::Value::String(s) => s,
+        other => other.to_string(),
+    }
+}
+
+/// Rows of `runs` for these records.
+pub fn runs_batch(recs: &[RunRecord]) -> RecordBatch {
+    let u64s = |f: &dyn Fn(&RunRecord) -> u64| -> ArrayRef {
+        Arc::new(arrow_array::UInt64Array::from_iter_values(recs.iter().map(f)))
+    };
+    let u32s = |f: &dyn Fn(&RunRecord) -> u32| -> ArrayRef {
+        Arc::new(arrow_array::UInt32Array::from_iter_values(recs.iter().map(f)))
+    };
+    let f64s = |f: &dyn Fn(&RunRecord) -> f64| -> ArrayRef {
+        Arc::new(arrow_array::Float64Array::from_iter_values(recs.iter().map(f)))
+    };
+    let strs = |f: &dyn Fn(&RunRecord) -> String| -> ArrayRef {
+        Arc::new(arrow_array::StringArray::from_iter_values(recs.iter().map(f)))
+    };
+    let bools = |f: &dyn Fn(&RunRecord) -> bool| -> ArrayRef {
+        Arc::new(arrow_array::BooleanArray::from(recs.iter().map(f).collect::<Vec<_>>()))
+    };
+    let cols: Vec<ArrayRef> = vec![
+        u64s(&|r| r.run_id),
+        strs(&|r| r.status.as_str().to_string()),
+        u64s(&|r| r.config.seed),
+        f64s(&|r| r.config.beta),
+        u32s(&|r| r.config.max_steps),
+        u32s(&|r| r.config.hidden),
+        f64s(&|r| r.config.gamma),
+        strs(&|r| enum_name(&r.config.optimizer)),
+        f64s(&|r| r.config.lr),
+        strs(&|r| enum_name(&r.config.schedule)),
+        f64s(&|r| r.config.lr_decay),
+        f64s(&|r| r.config.adam_beta1),
+        f64s(&|r| r.config.adam_beta2),
+        f64s(&|r| r.config.adam_eps),
+        u32s(&|r| r.config.episodes_per_iter),
+        u32s(&|r| r.config.m_steps),
+        u32s(&|r| r.config.train_episodes),
+        strs(&|r| enum_name(&r.config.weighting)),
+        bools(&|r| r.config.normalize),
+        strs(&|r| enum_name(&r.config.reduce)),
+        strs(&|r| enum_name(&r.config.baseline)),
+        f64s(&|r| r.config.train_model.length),
+        f64s(&|r| r.config.train_model.masspole),
+        f64s(&|r| r.config.train_model.masscart),
+        f64s(&|r| r.config.train_model.force_mag),
+        u32s(&|r| r.config.test_episodes),
+        bools(&|r| r.config.test_greedy),
+        strs(&|r| serde_json::to_string(&r.config.test_models).expect("serialises")),
+        u32s(&|r| r.train_lengths.len() as u32),
+        u64s(&|r| r.train_env_steps),
+        u64s(&|r| r.test_env_steps),
+        f64s(&|r| r.wall_s),
+    ];
+    RecordBatch::try_new(runs_schema(), cols).expect("schema matches")
+}
