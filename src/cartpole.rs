@@ -182,6 +182,7 @@ impl<T: Real, const L: usize> Batch<T, L> {
     /// terminated or reached `max_steps`. Dead lanes keep their state and counters.
     /// Returns the number of lanes that were alive (real transitions).
     #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // lane-indexed on purpose: this is what vectorises
     pub fn step(&mut self, push_right: &[bool; L], p: &LanePhysics<T>, max_steps: u32) -> u32 {
         let mut alive_count = 0u32;
         for l in 0..L {

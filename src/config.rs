@@ -199,7 +199,7 @@ impl RunConfig {
         if c.train_episodes == 0 {
             return Err("train_episodes must be at least 1, got 0".into());
         }
-        if c.train_episodes % c.episodes_per_iter != 0 {
+        if !c.train_episodes.is_multiple_of(c.episodes_per_iter) {
             return Err(format!(
                 "train_episodes ({}) must be a multiple of episodes_per_iter ({})",
                 c.train_episodes, c.episodes_per_iter

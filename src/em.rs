@@ -149,6 +149,10 @@ struct Trajectories<T, const L: usize> {
     len: Vec<[u32; L]>,
 }
 
+/// Where a rollout records its observations and actions: the buffers and the episode row.
+pub(crate) type Record<'a, T, const L: usize> =
+    (&'a mut Array2<[[T; L]; 4]>, &'a mut Array2<[bool; L]>, usize);
+
 /// Initial parameters of the agent with this seed (independent of β).
 pub fn initial_params(cfg: &RunConfig, seed: u64) -> Vec<f64> {
     policy::init_params(cfg.hidden as usize, &mut stream(seed, Purpose::PolicyInit, 0))
@@ -167,7 +171,7 @@ pub(crate) fn rollout<T: Real, const L: usize>(
     rngs: &mut [Stream; L],
     greedy: bool,
     pre: &mut [[T; L]],
-    mut record: Option<(&mut Array2<[[T; L]; 4]>, &mut Array2<[bool; L]>, usize)>,
+    mut record: Option<Record<'_, T, L>>,
 ) -> ([u32; L], usize) {
     let mut b = Batch::<T, L>::default();
     for (l, rng) in rngs.iter_mut().enumerate() {
@@ -267,13 +271,9 @@ pub fn train_pack<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<Trai
                 Reduce::Mean => 1.0 / steps.max(1) as f64,
             };
             let finite = w.iter().flatten().all(|v| v.is_finite());
-            for n in 0..n_ep {
+            for (n, wn) in w.iter().enumerate() {
                 for t in 0..tr.span[n] {
-                    tr.weight[[n, t]][l] = if t < w[n].len() {
-                        (w[n][t] * red) as f32
-                    } else {
-                        0.0
-                    };
+                    tr.weight[[n, t]][l] = wn.get(t).map_or(0.0, |&v| (v * red) as f32);
                 }
                 if !diverged[l] {
                     lengths[l].push(tr.len[n][l]);

@@ -157,10 +157,16 @@ pub fn accumulate_grad<T: Real, const L: usize>(
     grad: &mut [[T; L]],
 ) {
     let h = lay.hidden;
-    // c = scale · (a − σ(d)) = scale · ∂ log π(a|s)/∂d;  ∂/∂z₁ = c, ∂/∂z₀ = −c.
+    // c = scale · ∂ log π(a|s)/∂d;  ∂/∂z₁ = c, ∂/∂z₀ = −c.
+    // a − σ(d) is σ(−d) for a = 1 and −σ(d) for a = 0; written so, it keeps full relative
+    // precision when the taken action was already likely.
     let c: [T; L] = std::array::from_fn(|l| {
-        let a = if right[l] { T::ONE } else { T::ZERO };
-        scale[l] * (a - d[l].sigmoid())
+        let g = if right[l] {
+            (-d[l]).sigmoid()
+        } else {
+            -d[l].sigmoid()
+        };
+        scale[l] * g
     });
     for l in 0..L {
         grad[lay.b2(1)][l] += c[l];

@@ -65,13 +65,11 @@ pub trait Real:
     #[inline(always)]
     fn sigmoid(self) -> Self {
         // e^{-|x|} never overflows; reflect for negative x.
+        // σ(x) = 1/(1+e^{-x}) for x ≥ 0 and e^{x}/(1+e^{x}) for x < 0: never 1 − (≈1),
+        // which would lose all relative precision of small probabilities in f32.
         let e = (-self.abs()).exp();
-        let pos = Self::ONE / (Self::ONE + e);
-        if self >= Self::ZERO {
-            pos
-        } else {
-            Self::ONE - pos
-        }
+        let num = if self >= Self::ZERO { Self::ONE } else { e };
+        num / (Self::ONE + e)
     }
 }
 
@@ -204,7 +202,7 @@ pub fn exp_f32(x: f32) -> f32 {
     let p = (((((1.987_569_1e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
         + 1.666_666_5e-1)
         * r
-        + 5.000_000_1e-1)
+        + 0.5)
         * r
         * r
         + r

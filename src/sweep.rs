@@ -50,14 +50,21 @@ pub struct SweepOptions {
 }
 
 impl SweepOptions {
+    /// Defaults; `RSEM_COMMIT_RUNS` overrides how many runs a commit batches (tests use
+    /// small values to exercise interruption between many commits).
     pub fn new(out: PathBuf) -> Self {
+        let commit_runs = std::env::var("RSEM_COMMIT_RUNS")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .filter(|&n: &usize| n > 0)
+            .unwrap_or(256);
         SweepOptions {
             out,
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             shard: None,
             force: false,
             progress: Progress::Quiet,
-            commit_runs: 256,
+            commit_runs,
             commit_every: Duration::from_secs(5),
         }
     }

@@ -17,6 +17,9 @@
 //! Why: the paper's experiment is Gymnasium's cart-pole; any deviation in constants, order
 //! of operations or termination test would silently change every return in the dataset.
 
+// Index loops over parallel arrays (state components, steps, lanes) read better here.
+#![allow(clippy::needless_range_loop)]
+
 use rsem::cartpole::{step_f64, terminated, Batch, LanePhysics, Physics, State};
 use std::collections::BTreeMap;
 
@@ -60,7 +63,9 @@ fn parse_flag(s: &str) -> bool {
 }
 
 fn load() -> Vec<Episode> {
-    let mut lines = FIXTURE.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty());
+    let mut lines = FIXTURE
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty());
     let header = lines.next().expect("header");
     assert_eq!(
         header,
@@ -70,7 +75,10 @@ fn load() -> Vec<Episode> {
     for line in lines {
         let f: Vec<&str> = line.split(',').collect();
         assert_eq!(f.len(), 14, "bad row {line:?}");
-        let num = |i: usize| f[i].parse::<f64>().unwrap_or_else(|e| panic!("{line}: {e}"));
+        let num = |i: usize| {
+            f[i].parse::<f64>()
+                .unwrap_or_else(|e| panic!("{line}: {e}"))
+        };
         let id: u32 = f[0].parse().unwrap();
         let physics = Physics {
             length: num(2),
@@ -94,7 +102,11 @@ fn load() -> Vec<Episode> {
             rows: Vec::new(),
         });
         assert_eq!(ep.physics, physics, "physics changes within episode {id}");
-        assert_eq!(row.t as usize, ep.rows.len(), "rows out of order in episode {id}");
+        assert_eq!(
+            row.t as usize,
+            ep.rows.len(),
+            "rows out of order in episode {id}"
+        );
         ep.rows.push(row);
     }
     let eps: Vec<Episode> = eps.into_values().collect();
@@ -110,9 +122,18 @@ fn load() -> Vec<Episode> {
 #[test]
 fn fixture_covers_termination_truncation_and_varied_physics() {
     let eps = load();
-    let n_term = eps.iter().filter(|e| e.rows.last().unwrap().terminated).count();
-    let n_trunc = eps.iter().filter(|e| e.rows.last().unwrap().truncated).count();
-    assert!(n_term >= 20 && n_trunc >= 5, "terminated {n_term}, truncated {n_trunc}");
+    let n_term = eps
+        .iter()
+        .filter(|e| e.rows.last().unwrap().terminated)
+        .count();
+    let n_trunc = eps
+        .iter()
+        .filter(|e| e.rows.last().unwrap().truncated)
+        .count();
+    assert!(
+        n_term >= 20 && n_trunc >= 5,
+        "terminated {n_term}, truncated {n_trunc}"
+    );
     assert!(eps.iter().any(|e| e.physics != Physics::default()));
     // Both termination causes (angle and position) should be exercised somewhere; at
     // least angle terminations are certain with these policies.
@@ -148,8 +169,16 @@ fn step_f64_reproduces_gymnasium_bit_for_bit() {
             }
             let term = terminated(&s);
             let trunc = steps >= MAX_STEPS;
-            assert_eq!(term, row.terminated, "terminated flag, episode {} t {}", e.id, row.t);
-            assert_eq!(trunc, row.truncated, "truncated flag, episode {} t {}", e.id, row.t);
+            assert_eq!(
+                term, row.terminated,
+                "terminated flag, episode {} t {}",
+                e.id, row.t
+            );
+            assert_eq!(
+                trunc, row.truncated,
+                "truncated flag, episode {} t {}",
+                e.id, row.t
+            );
             if term || trunc {
                 break;
             }
@@ -186,8 +215,9 @@ fn teacher_forced<const L: usize>() -> (f64, usize) {
         // lanes hold different episodes.
         let stride = trans.len().div_ceil(L);
         for c in 0..stride {
-            let chunk: Vec<(usize, usize)> =
-                (0..L).filter_map(|l| trans.get(c + l * stride).copied()).collect();
+            let chunk: Vec<(usize, usize)> = (0..L)
+                .filter_map(|l| trans.get(c + l * stride).copied())
+                .collect();
             let mut b = Batch::<f32, L>::default();
             let mut push = [false; L];
             for (l, &(i, t)) in chunk.iter().enumerate() {
@@ -212,7 +242,12 @@ fn teacher_forced<const L: usize>() -> (f64, usize) {
                     );
                 }
                 assert_eq!(b.steps[l], 1);
-                assert_eq!(b.terminated[l], next.terminated, "L={L} episode {i} t {}", t + 1);
+                assert_eq!(
+                    b.terminated[l],
+                    next.terminated,
+                    "L={L} episode {i} t {}",
+                    t + 1
+                );
                 // One step from a fresh lane never truncates at max_steps = 200.
                 assert_eq!(b.alive[l], !next.terminated);
                 count += 1;
@@ -257,7 +292,9 @@ fn open_loop<const L: usize>(eps: &[&Episode], max_steps: u32) -> (Vec<(u32, boo
     while b.any_alive() {
         // Actions beyond an episode's record only reach lanes that are already dead.
         let push: [bool; L] = std::array::from_fn(|l| {
-            eps.get(l).and_then(|e| e.rows.get(t + 1)).is_some_and(|r| r.action == 1)
+            eps.get(l)
+                .and_then(|e| e.rows.get(t + 1))
+                .is_some_and(|r| r.action == 1)
         });
         b.step(&push, &lp, max_steps);
         t += 1;
@@ -272,7 +309,9 @@ fn open_loop<const L: usize>(eps: &[&Episode], max_steps: u32) -> (Vec<(u32, boo
         }
     }
     (
-        (0..eps.len()).map(|l| (b.steps[l], b.terminated[l])).collect(),
+        (0..eps.len())
+            .map(|l| (b.steps[l], b.terminated[l]))
+            .collect(),
         worst,
     )
 }
@@ -307,7 +346,12 @@ fn soa_f32_open_loop_random_episodes_keep_lengths() {
             worst = worst.max(w);
             for (e, (len, term)) in chunk.iter().zip(res) {
                 let last = e.rows.last().unwrap();
-                assert_eq!(len as usize, e.len(), "open-loop length of episode {}", e.id);
+                assert_eq!(
+                    len as usize,
+                    e.len(),
+                    "open-loop length of episode {}",
+                    e.id
+                );
                 assert_eq!(term, last.terminated, "episode {}", e.id);
                 checked += 1;
             }
@@ -315,7 +359,10 @@ fn soa_f32_open_loop_random_episodes_keep_lengths() {
     }
     eprintln!("open loop, {checked} random-action episodes: max state deviation {worst:.3e}");
     assert_eq!(checked, 35);
-    assert!(worst < 1e-3, "open-loop deviation {worst:e} larger than the argument allows");
+    assert!(
+        worst < 1e-3,
+        "open-loop deviation {worst:e} larger than the argument allows"
+    );
 }
 
 /// `max_steps` truncation: a lane that reaches max_steps stops (not alive) with

@@ -35,7 +35,13 @@ fn product_order_is_file_order_with_seeds_innermost() {
     assert_eq!(g.axis_names(), vec!["beta", "seed", "baseline"]);
     let r: Vec<(String, f64, u64)> = g
         .runs()
-        .map(|r| (format!("{:?}", r.config.baseline), r.config.beta, r.config.seed))
+        .map(|r| {
+            (
+                format!("{:?}", r.config.baseline),
+                r.config.beta,
+                r.config.seed,
+            )
+        })
         .collect();
     assert_eq!(r[0], ("None".into(), 0.0, 7));
     assert_eq!(r[1], ("None".into(), 0.0, 9));
@@ -106,7 +112,10 @@ fn wrong_types_are_rejected_with_position() {
     assert!(e.starts_with("g.yaml:3:"), "{e}");
     assert!(e.contains("normalize"), "{e}");
     let e = err("name: t\nconfig:\n  baseline: mean\n");
-    assert!(e.contains("baseline") && e.contains("mean") && e.contains("standardize"), "{e}");
+    assert!(
+        e.contains("baseline") && e.contains("mean") && e.contains("standardize"),
+        "{e}"
+    );
     let e = err("name: t\nconfig:\n  hidden: -4\n");
     assert!(e.starts_with("g.yaml:3:") && e.contains("-4"), "{e}");
     let e = err("name: t\ngrid:\n  beta: 0.5\n");
@@ -118,11 +127,21 @@ fn bad_values_are_rejected_with_position_key_and_value() {
     for (yaml, line, key, val) in [
         ("name: t\ngrid:\n  beta: [0.0, .nan]\n", 3, "beta", "NaN"),
         ("name: t\ngrid:\n  beta: [0.0, .inf]\n", 3, "beta", "inf"),
-        ("name: t\nconfig:\n  train_episodes: 0\n", 3, "train_episodes", "0"),
+        (
+            "name: t\nconfig:\n  train_episodes: 0\n",
+            3,
+            "train_episodes",
+            "0",
+        ),
         ("name: t\nconfig:\n  hidden: 0\n", 3, "hidden", "0"),
         ("name: t\nconfig:\n  gamma: 1.5\n", 3, "gamma", "1.5"),
         ("name: t\nconfig:\n  gamma: 0\n", 3, "gamma", "0"),
-        ("name: t\nconfig:\n  episodes_per_iter: 0\n", 3, "episodes_per_iter", "0"),
+        (
+            "name: t\nconfig:\n  episodes_per_iter: 0\n",
+            3,
+            "episodes_per_iter",
+            "0",
+        ),
         ("name: t\ngrid:\n  m_steps: [1, 0]\n", 3, "m_steps", "0"),
         ("name: t\ntest:\n  episodes: 0\n", 0, "episodes", "0"),
     ] {
@@ -140,7 +159,10 @@ fn empty_and_duplicate_axes_are_rejected() {
     let e = err("name: t\ngrid:\n  beta: []\n");
     assert!(e.starts_with("g.yaml:3:") && e.contains("empty"), "{e}");
     let e = err("name: t\ngrid:\n  beta: [0.1, 0.2, 0.1]\n");
-    assert!(e.starts_with("g.yaml:3:") && e.contains("duplicate value 0.1"), "{e}");
+    assert!(
+        e.starts_with("g.yaml:3:") && e.contains("duplicate value 0.1"),
+        "{e}"
+    );
     let e = err("name: t\ngrid:\n  seeds: [1, 1]\n");
     assert!(e.contains("duplicate value 1"), "{e}");
     let e = err("name: t\ngrid:\n  seeds: 0\n");
@@ -152,7 +174,10 @@ fn empty_and_duplicate_axes_are_rejected() {
 #[test]
 fn cross_key_checks_name_the_run() {
     let e = err("name: t\nconfig:\n  train_episodes: 10\ngrid:\n  episodes_per_iter: [1, 3]\n");
-    assert!(e.contains("train_episodes") && e.contains("episodes_per_iter=3"), "{e}");
+    assert!(
+        e.contains("train_episodes") && e.contains("episodes_per_iter=3"),
+        "{e}"
+    );
 }
 
 #[test]

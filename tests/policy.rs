@@ -14,9 +14,12 @@
 //! Why: the M-step's gradient is this gradient; a wrong component would make the trainer
 //! optimise something else while still "learning" a little.
 
+// Index loops over parallel arrays (state components, steps, lanes) read better here.
+#![allow(clippy::needless_range_loop)]
+
 use rsem::policy::{
-    accumulate_grad, forward, init_params, log_prob, log_prob_and_grad, n_params, pack,
-    prob_right, unpack_lane, Layout,
+    accumulate_grad, forward, init_params, log_prob, log_prob_and_grad, n_params, pack, prob_right,
+    unpack_lane, Layout,
 };
 use rsem::rng::{stream, uniform_f64, Purpose, Stream};
 
@@ -103,7 +106,10 @@ fn gradient_matches_finite_differences() {
                 let s = loop {
                     let s = random_state(&mut r);
                     let margin = 2.0 * h * (1.0 + s.iter().map(|v| v.abs()).sum::<f64>());
-                    if pre_activations(hidden, &params, &s).iter().all(|p| p.abs() > margin) {
+                    if pre_activations(hidden, &params, &s)
+                        .iter()
+                        .all(|p| p.abs() > margin)
+                    {
                         break s;
                     }
                 };
@@ -256,17 +262,21 @@ fn f32_lanes_agree_with_f64_single_agent() {
     const L: usize = 8;
     for hidden in [1usize, 3, 16] {
         let lay = Layout::new(hidden);
-        let agents: [Vec<f64>; L] =
-            std::array::from_fn(|l| init_params(hidden, &mut stream(100 + l as u64, Purpose::PolicyInit, 0)));
+        let agents: [Vec<f64>; L] = std::array::from_fn(|l| {
+            init_params(hidden, &mut stream(100 + l as u64, Purpose::PolicyInit, 0))
+        });
         let packed = pack::<f32, L>(&agents);
         let mut r = rng(500 + hidden as u64);
         let mut worst_d = 0.0f64;
         let mut worst_g = 0.0f64;
         for trial in 0..40 {
             let states: [[f64; 4]; L] = std::array::from_fn(|_| random_state(&mut r));
-            let obs: [[f32; L]; 4] = std::array::from_fn(|i| std::array::from_fn(|l| states[l][i] as f32));
+            let obs: [[f32; L]; 4] =
+                std::array::from_fn(|i| std::array::from_fn(|l| states[l][i] as f32));
             let right: [bool; L] = std::array::from_fn(|l| (l + trial) % 3 != 0);
-            let scale: [f32; L] = std::array::from_fn(|l| (0.5 + 0.25 * l as f64) as f32 * if l % 2 == 0 { 1.0 } else { -1.0 });
+            let scale: [f32; L] = std::array::from_fn(|l| {
+                (0.5 + 0.25 * l as f64) as f32 * if l % 2 == 0 { 1.0 } else { -1.0 }
+            });
             let mut pre = vec![[0.0f32; L]; hidden];
             let d = forward(lay, &packed, &obs, &mut pre);
             let mut grad = vec![[0.0f32; L]; lay.n_params()];
@@ -283,14 +293,53 @@ fn f32_lanes_agree_with_f64_single_agent() {
                 let got: Vec<f64> = (0..lay.n_params()).map(|k| grad[k][l] as f64).collect();
                 let ed = (lp[l] as f64 - lp64).abs() / lp64.abs().max(1e-3);
                 worst_d = worst_d.max(ed);
-                assert!(ed <= 1e-5, "H={hidden} lane {l}: log pi f32 {} vs f64 {lp64}", lp[l]);
-                // Relative to the component, floored at 1e-3 of the lane's largest component
-                // (f32 sums of H products of O(1) terms carry ~1e-7·H absolute error).
-                let inf = want.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                assert!(
+                    ed <= 1e-5,
+                    "H={hidden} lane {l}: log pi f32 {} vs f64 {lp64}",
+                    lp[l]
+                );
+                // Forward-error model of the f32 gradient. Each component is a product of
+                // sums that may cancel: c = scale·(a − σ(d)), the hidden output
+                // relu(b1ⱼ + Σᵢ w1ⱼᵢ sᵢ) and w2₁ⱼ − w2₀ⱼ. f32 rounding is relative to the
+                // magnitudes *before* cancellation, Mₖ (the same products with every sum
+                // replaced by its sum of absolute values). The check is
+                //   |g32ₖ − g64ₖ| ≤ 1e-5·|g64ₖ| + 1e-6·Mₖ,
+                // i.e. 1e-5 relative wherever the component is not itself the result of a
+                // cancellation, and never looser than 1e-6 of the un-cancelled magnitude
+                // (f32's unit roundoff is 6e-8, ×(H + 5) terms at most).
+                let a = right[l] as u8 as f64;
+                let sig = 1.0 / (1.0 + (-(d[l] as f64)).exp());
+                let cm = (scale[l] as f64).abs() * (a + sig);
+                let mut mag = vec![0.0; lay.n_params()];
+                for q in 0..2 {
+                    mag[lay.b2(q)] = cm;
+                }
+                for jj in 0..hidden {
+                    let hm = p64[lay.b1(jj)].abs()
+                        + (0..4)
+                            .map(|ii| (p64[lay.w1(jj, ii)] * s64[ii]).abs())
+                            .sum::<f64>();
+                    let wm = p64[lay.w2(0, jj)].abs() + p64[lay.w2(1, jj)].abs();
+                    for q in 0..2 {
+                        mag[lay.w2(q, jj)] = cm * hm;
+                    }
+                    mag[lay.b1(jj)] = cm * wm;
+                    for ii in 0..4 {
+                        mag[lay.w1(jj, ii)] = cm * wm * s64[ii].abs();
+                    }
+                }
                 for k in 0..want.len() {
-                    let e = (got[k] - want[k]).abs() / want[k].abs().max(1e-3 * inf).max(1e-12);
-                    worst_g = worst_g.max(e);
-                    assert!(e <= 1e-5, "H={hidden} lane {l} param {k}: f32 {} vs f64 {}", got[k], want[k]);
+                    let err = (got[k] - want[k]).abs();
+                    let tol = 1e-5 * want[k].abs() + 1e-6 * mag[k];
+                    assert!(
+                        err <= tol,
+                        "H={hidden} lane {l} param {k}: f32 {} vs f64 {} (err {err:e}, tol {tol:e})",
+                        got[k],
+                        want[k]
+                    );
+                    if want[k].abs() > 0.0 {
+                        worst_g = worst_g.max(err / want[k].abs().max(mag[k] * 1e-3));
+                    }
                     assert_eq!(grad2[k][l], grad[k][l] + grad[k][l]);
                 }
             }
@@ -299,29 +348,45 @@ fn f32_lanes_agree_with_f64_single_agent() {
             for l in 0..L {
                 assert!((0.0..=1.0).contains(&p[l]));
                 let q = (lp[l] as f64).exp();
-                let want = if right[l] { p[l] as f64 } else { 1.0 - p[l] as f64 };
+                let want = if right[l] {
+                    p[l] as f64
+                } else {
+                    1.0 - p[l] as f64
+                };
                 assert!((q - want).abs() <= 1e-6);
             }
         }
-        eprintln!("H={hidden}: f32 vs f64 worst rel error: log pi {worst_d:.2e}, grad {worst_g:.2e}");
+        eprintln!("H={hidden}: f32 vs f64 worst rel error: log pi {worst_d:.2e}, grad {worst_g:.2e} (relative, floored at 1e-3 of the un-cancelled magnitude)");
     }
 }
 
 #[test]
 fn probabilities_sum_to_one_and_huge_logits_are_finite() {
     // Directly on logit differences, both lane types.
-    let ds: Vec<f64> = (-400..=400).map(|i| i as f64 * 0.25).chain([-1e4, -1e3, 1e3, 1e4]).collect();
+    let ds: Vec<f64> = (-400..=400)
+        .map(|i| i as f64 * 0.25)
+        .chain([-1e4, -1e3, 1e3, 1e4])
+        .collect();
     for &d in &ds {
         let l1 = log_prob(&[d], &[true])[0];
         let l0 = log_prob(&[d], &[false])[0];
-        assert!(l1.is_finite() && l0.is_finite() && l1 <= 0.0 && l0 <= 0.0, "d = {d}");
+        assert!(
+            l1.is_finite() && l0.is_finite() && l1 <= 0.0 && l0 <= 0.0,
+            "d = {d}"
+        );
         assert!((l1.exp() + l0.exp() - 1.0).abs() <= 1e-15, "d = {d}");
         assert!((prob_right(&[d])[0] - l1.exp()).abs() <= 1e-15);
         let df = d as f32;
         let l1f = log_prob(&[df], &[true])[0];
         let l0f = log_prob(&[df], &[false])[0];
-        assert!(l1f.is_finite() && l0f.is_finite() && l1f <= 0.0 && l0f <= 0.0, "d = {d}");
-        assert!(((l1f as f64).exp() + (l0f as f64).exp() - 1.0).abs() <= 1e-6, "d = {d}");
+        assert!(
+            l1f.is_finite() && l0f.is_finite() && l1f <= 0.0 && l0f <= 0.0,
+            "d = {d}"
+        );
+        assert!(
+            ((l1f as f64).exp() + (l0f as f64).exp() - 1.0).abs() <= 1e-6,
+            "d = {d}"
+        );
     }
     // Limits: log π(likely) → 0, log π(unlikely) → −|d|.
     assert_eq!(log_prob(&[1e4f64], &[true])[0], 0.0);

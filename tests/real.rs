@@ -77,8 +77,16 @@ fn exp_relative_error_on_normal_range() {
             worst = (e, x);
         }
     }
-    eprintln!("[-87, 88]: max rel exp err = {:.3e} at {}", worst.0, worst.1);
-    assert!(worst.0 <= 3e-7, "exp rel error {:e} at x = {}", worst.0, worst.1);
+    eprintln!(
+        "[-87, 88]: max rel exp err = {:.3e} at {}",
+        worst.0, worst.1
+    );
+    assert!(
+        worst.0 <= 3e-7,
+        "exp rel error {:e} at x = {}",
+        worst.0,
+        worst.1
+    );
     assert_eq!(exp_f32(0.0), 1.0);
     assert_eq!(Real::exp(1.5f32).to_bits(), exp_f32(1.5).to_bits());
 }
@@ -96,7 +104,10 @@ fn exp_saturates_without_nan() {
     for x in grid(-300.0, 300.0, 600_000) {
         let y = exp_f32(x);
         assert!(!y.is_nan() && y >= 0.0, "exp_f32({x}) = {y}");
-        assert!(y >= prev * (1.0 - 1e-6), "exp_f32 not monotone at {x}: {prev} then {y}");
+        assert!(
+            y >= prev * (1.0 - 1e-6),
+            "exp_f32 not monotone at {x}: {prev} then {y}"
+        );
         prev = y;
     }
 }
@@ -114,10 +125,19 @@ fn softplus_stable_for_huge_arguments() {
         let s32 = Real::softplus(x as f32);
         for (s, tol) in [(s64, 1e-15), (s32 as f64, 3e-7)] {
             assert!(s.is_finite(), "softplus({x}) = {s}");
-            assert!(s >= x.max(0.0) * (1.0 - tol), "softplus({x}) = {s} < max(x, 0)");
-            assert!(s <= x.max(0.0) + std::f64::consts::LN_2 + tol, "softplus({x}) = {s}");
+            assert!(
+                s >= x.max(0.0) * (1.0 - tol),
+                "softplus({x}) = {s} < max(x, 0)"
+            );
+            assert!(
+                s <= x.max(0.0) + std::f64::consts::LN_2 + tol,
+                "softplus({x}) = {s}"
+            );
             let r = reference(x);
-            assert!((s - r).abs() <= tol * r.max(1e-30) + 1e-300, "softplus({x}) = {s}, ref {r}");
+            assert!(
+                (s - r).abs() <= tol * r.max(1e-30) + 1e-300,
+                "softplus({x}) = {s}, ref {r}"
+            );
         }
     }
     assert_eq!(Real::softplus(1e4f64), 1e4);
@@ -136,7 +156,10 @@ fn sigmoid_stable_for_huge_arguments() {
         let s64 = Real::sigmoid(x);
         let s32 = Real::sigmoid(x as f32) as f64;
         for (s, tol) in [(s64, 1e-15), (s32, 3e-7)] {
-            assert!(s.is_finite() && (0.0..=1.0).contains(&s), "sigmoid({x}) = {s}");
+            assert!(
+                s.is_finite() && (0.0..=1.0).contains(&s),
+                "sigmoid({x}) = {s}"
+            );
             assert!((s - r).abs() <= tol, "sigmoid({x}) = {s}, ref {r}");
         }
     }

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import sys
@@ -129,6 +128,7 @@ def emit(args, peer: str, *, train_s: float, test_s: float, env_steps: int,
         "threads": threads,
         "cpu": cpu_name(),
         "nproc": os.cpu_count(),
+        "loadavg_1m": os.getloadavg()[0],  # others' load during the run skews the timings
         "versions": versions_,
     }
     rec.update(extra)

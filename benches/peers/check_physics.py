@@ -20,6 +20,7 @@ ap.add_argument("--x64", action="store_true")
 ap.add_argument("--episodes", type=int, default=200)
 ap.add_argument("--seed", type=int, default=0)
 ap.add_argument("--json", action="store_true")
+ap.add_argument("--mode", default=None, help="ignored (run_peers.sh passes it)")
 args = ap.parse_args()
 
 import jax  # noqa: E402
@@ -83,7 +84,7 @@ for ep in range(args.episodes):
         if term:
             break
 
-rec = {"check": "physics", "dtype": "float64" if args.x64 else "float32", "episodes": args.episodes,
+rec = {"peer": "check_physics", "check": "physics", "dtype": "float64" if args.x64 else "float32", "episodes": args.episodes,
        "steps": steps, "max_abs_state_diff": diff, "termination_mismatches": term_mismatch}
 if not gymnax:
     rec["max_abs_state_diff"]["gymnax"] = rec["termination_mismatches"]["gymnax"] = None

@@ -39,7 +39,7 @@ def out(name, envs, steps, real, wall, compile_s=None, **extra):
     rec = {"peer": f"env_only/{name}", "mode": args.mode, "envs": envs, "steps": int(steps),
            "real_steps": int(real), "wall_s": wall, "steps_per_s": steps / wall,
            "real_steps_per_s": real / wall, "compile_s": compile_s, "cpu": C.cpu_name(),
-           "nproc": os.cpu_count(), **extra}
+           "nproc": os.cpu_count(), "loadavg_1m": os.getloadavg()[0], **extra}
     print(json.dumps(rec) if args.json else json.dumps(rec, indent=1), flush=True)
 
 
@@ -67,7 +67,6 @@ if "gymnax_vmap" in which:
     try:
         import gymnax
         import jax
-        import jax.numpy as jnp
     except Exception as e:  # noqa: BLE001
         C.log(f"env_only: skipping gymnax_vmap: {e}")
     else:

@@ -17,6 +17,7 @@ seconds (with block_until_ready). env_steps counts only alive transitions; maske
 counts every lane-step the scan computed (agents x episodes x 200).
 """
 
+import importlib.util
 import os
 import time
 
@@ -54,12 +55,9 @@ if args.x64:
 from jnp_cartpole import JnpCartPole  # noqa: E402
 
 if args.env is None:
-    try:
-        import gymnax  # noqa: F401
-        args.env = "gymnax"
-    except Exception as e:  # noqa: BLE001
-        C.log(f"jax_vmap: gymnax unavailable ({e}); using the jnp cart-pole")
-        args.env = "jnp"
+    args.env = "gymnax" if importlib.util.find_spec("gymnax") else "jnp"
+    if args.env == "jnp":
+        C.log("jax_vmap: gymnax is not installed; using the jnp cart-pole")
 
 if args.env == "gymnax":
     import gymnax
@@ -173,7 +171,7 @@ compile_s = time.perf_counter() - t0
 C.log(f"jax_vmap: compiled in {compile_s:.2f}s (env {args.env}, loop {args.loop}, "
       f"devices {jax.devices()})")
 
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 if args.loop == "scan":
     P, opt_state, lengths = train_c(P, opt_state, train_keys)
     lengths = np.asarray(jax.block_until_ready(lengths))
@@ -183,9 +181,9 @@ else:
         P, opt_state, n = iter_c(P, opt_state, train_keys[i])
         out.append(n)
     lengths = np.asarray(jax.block_until_ready(jnp.stack(out))) if out else np.zeros((0, N))
-t1 = time.perf_counter()
+t1, c1 = time.perf_counter(), time.process_time()
 test_lengths = np.asarray(jax.block_until_ready(test_c(P, test_keys)))
-t2 = time.perf_counter()
+t2, c2 = time.perf_counter(), time.process_time()
 
 train_s, test_s = t1 - t0, t2 - t1
 env_steps = int(lengths.sum()) + int(test_lengths.sum())
@@ -197,7 +195,8 @@ C.log(f"jax_vmap: train {train_s:.2f}s test {test_s:.2f}s last100 {last100:.1f} 
 
 C.emit(args, "jax_vmap", train_s=train_s, test_s=test_s, env_steps=env_steps,
        train_returns_last100=last100, test_return=test_mean, compile_s=compile_s,
-       masked_steps=masked, threads=(1 if args.threads == 1 else os.cpu_count()),
+       masked_steps=masked, train_cpu_s=c1 - c0, test_cpu_s=c2 - c1,
+       threads=(1 if args.threads == 1 else os.cpu_count()),
        masked_steps_per_s=masked / (train_s + test_s) if train_s + test_s > 0 else None,
        env=args.env, loop=args.loop, dtype="float64" if args.x64 else "float32",
        versions_=C.versions("jax", "jaxlib", "gymnax", "optax", "flax", "numpy"))

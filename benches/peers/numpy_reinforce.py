@@ -128,7 +128,7 @@ def run_agent(seed):
     opt = Adam(P, args.lr, args.lr_decay)
     sign = C.direction_sign(args.beta)
     train_returns = []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(args.train_episodes):
         n, states, actions = episode(P, rng, record=True)
         rtg = np.empty(n)
@@ -139,23 +139,25 @@ def run_agent(seed):
         W = rtg if args.beta == 0.0 else np.exp(args.beta * rtg)
         opt.step(P, grads(P, np.stack(states), np.array(actions), W, sign))
         train_returns.append(n)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     test_returns = [episode(P, rng, record=False)[0] for _ in range(args.test_episodes)]
-    t2 = time.perf_counter()
-    return t1 - t0, t2 - t1, train_returns, test_returns
+    t2, c2 = time.perf_counter(), time.process_time()
+    return (t1 - t0, t2 - t1, c1 - c0, c2 - c1), train_returns, test_returns
 
 
 def main():
     global args
     p = C.parser(__doc__.splitlines()[1], default_agents=1)
     args = C.finish_args(p, p.parse_args())
-    train_s = test_s = 0.0
+    train_s = test_s = train_cpu = test_cpu = 0.0
     steps = 0
     last100, test_mean = [], []
     for a in range(args.agents):
-        tr, te, train_ret, test_ret = run_agent(args.seed + a)
+        (tr, te, ctr, cte), train_ret, test_ret = run_agent(args.seed + a)
         train_s += tr
         test_s += te
+        train_cpu += ctr
+        test_cpu += cte
         steps += sum(train_ret) + sum(test_ret)
         last100.append(float(np.mean(train_ret[-100:])))
         test_mean.append(float(np.mean(test_ret)) if test_ret else float("nan"))
@@ -164,6 +166,7 @@ def main():
 
     C.emit(args, "numpy_reinforce", train_s=train_s, test_s=test_s, env_steps=steps,
            train_returns_last100=float(np.mean(last100)), test_return=float(np.mean(test_mean)),
+           train_cpu_s=train_cpu, test_cpu_s=test_cpu,
            threads=1, versions_=C.versions("numpy"))
 
 

@@ -76,7 +76,7 @@ def run_agent(seed):
     scheduler = optim.lr_scheduler.LambdaLR(optimizer, lambda k: 1.0 / (1.0 + args.lr_decay * k))
 
     train_returns = []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(args.train_episodes):
         state, _ = env.reset()
         log_probs, rewards = [], []
@@ -88,7 +88,7 @@ def run_agent(seed):
                 break
         finish_episode(optimizer, scheduler, log_probs, rewards)
         train_returns.append(len(rewards))
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
 
     test_returns = []
     with torch.no_grad():
@@ -102,18 +102,20 @@ def run_agent(seed):
                 if terminated or truncated:
                     break
             test_returns.append(n)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.process_time()
     env.close()
-    return t1 - t0, t2 - t1, train_returns, test_returns
+    return (t1 - t0, t2 - t1, c1 - c0, c2 - c1), train_returns, test_returns
 
 
-train_s = test_s = 0.0
+train_s = test_s = train_cpu = test_cpu = 0.0
 steps = 0
 last100, test_mean = [], []
 for a in range(args.agents):
-    tr, te, train_ret, test_ret = run_agent(args.seed + a)
+    (tr, te, ctr, cte), train_ret, test_ret = run_agent(args.seed + a)
     train_s += tr
     test_s += te
+    train_cpu += ctr
+    test_cpu += cte
     steps += sum(train_ret) + sum(test_ret)
     last100.append(float(np.mean(train_ret[-100:])))
     test_mean.append(float(np.mean(test_ret)) if test_ret else float("nan"))
@@ -122,4 +124,5 @@ for a in range(args.agents):
 
 C.emit(args, "torch_gym", train_s=train_s, test_s=test_s, env_steps=steps,
        train_returns_last100=float(np.mean(last100)), test_return=float(np.mean(test_mean)),
+       train_cpu_s=train_cpu, test_cpu_s=test_cpu,
        threads=args.threads, versions_=C.versions("torch", "gymnasium", "numpy"))

@@ -1,0 +1,405 @@
+//! End-to-end tests through the binary: determinism across thread counts, resume after
+//! `kill -9` and Ctrl-C, shards, bad input, and refusal of a foreign dataset.
+
+mod common;
+use common::*;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const TINY: &str = "name: tiny
+config:
+  train_episodes: 40
+  baseline: standardize
+grid:
+  beta: [-0.01, 0.0, 0.01]
+  seeds: 5
+test:
+  episodes: 30
+  models: [{length: 0.5}, {length: 0.7}]
+";
+
+/// Long enough to be interrupted mid-way (a few seconds on 2 cores), many commits.
+const MEDIUM: &str = "name: medium
+config:
+  train_episodes: 400
+grid:
+  beta: [-0.01, 0.0, 0.01]
+  baseline: [none, standardize]
+  seeds: 24
+test:
+  episodes: 100
+";
+
+fn ok(out: &std::process::Output) {
+    assert!(
+        out.status.success(),
+        "rsem failed: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn run_into(grid: &str, dir: &Path, extra: &[&str]) -> std::process::Output {
+    let d = dir.display().to_string();
+    let mut args = vec!["run", grid, "--out", &d, "--quiet"];
+    args.extend_from_slice(extra);
+    rsem(&args)
+}
+
+#[test]
+fn dataset_is_identical_for_1_and_2_threads() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let (a, b) = (t.path().join("a"), t.path().join("b"));
+    ok(&run_into(&g, &a, &["--threads", "1"]));
+    ok(&run_into(&g, &b, &["--threads", "2"]));
+    assert_same_dataset(&a, &b);
+    // 15 runs × 2 models × 30 test episodes; 15 × 40 training episodes.
+    let d = dataset(&a);
+    assert_eq!(d[0].len(), 15 * 2 * 30);
+    assert_eq!(d[1].len(), 15 * 40);
+    assert_eq!(d[2].len(), 15);
+    assert_eq!(rows(&a.join("runs.parquet"), &["wall_s"]), d[2]);
+}
+
+#[test]
+fn shards_union_equals_full_run_and_status_reports() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let full = t.path().join("full");
+    ok(&run_into(&g, &full, &["--threads", "2"]));
+    // Three shards into one directory, concurrently, as separate processes.
+    let shared = t.path().join("shared");
+    let d = shared.display().to_string();
+    let kids: Vec<_> = (0..3)
+        .map(|i| {
+            Command::new(bin())
+                .args([
+                    "run",
+                    &g,
+                    "--out",
+                    &d,
+                    "--quiet",
+                    "--threads",
+                    "1",
+                    "--shard",
+                    &format!("{i}/3"),
+                ])
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for mut k in kids {
+        assert!(k.wait().unwrap().success());
+    }
+    assert_same_dataset(&full, &shared);
+    let st = rsem(&["status", &d]);
+    assert_eq!(
+        st.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&st.stdout)
+    );
+    assert!(String::from_utf8_lossy(&st.stdout).contains("15 of 15 runs committed"));
+    // Shards into separate directories, read together, give the same rows.
+    let mut union = vec![Vec::new(), Vec::new(), Vec::new()];
+    for i in 0..2 {
+        let dir = t.path().join(format!("s{i}"));
+        ok(&run_into(&g, &dir, &["--shard", &format!("{i}/2")]));
+        let st = rsem(&["status", &dir.display().to_string()]);
+        assert_eq!(st.status.code(), Some(3), "a lone shard is incomplete");
+        let text = String::from_utf8_lossy(&st.stdout).to_string();
+        assert!(
+            text.contains("missing") && text.contains("--shard"),
+            "{text}"
+        );
+        for (u, part) in union.iter_mut().zip(dataset(&dir)) {
+            u.extend(part);
+        }
+    }
+    for u in union.iter_mut() {
+        u.sort();
+    }
+    assert_eq!(union, dataset(&full));
+}
+
+/// Start a sweep, kill it with SIGKILL after `after`, return whether it was still running.
+fn kill_after(grid: &str, dir: &Path, after: Duration, signal: &str) -> bool {
+    let mut child = Command::new(bin())
+        .args([
+            "run",
+            grid,
+            "--out",
+            &dir.display().to_string(),
+            "--quiet",
+            "--threads",
+            "2",
+        ])
+        .env("RSEM_COMMIT_RUNS", "3")
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while t0.elapsed() < after {
+        if child.try_wait().unwrap().is_some() {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let st = Command::new("kill")
+        .args([signal, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let code = child.wait().unwrap();
+    if signal == "-INT" {
+        assert_eq!(
+            code.code(),
+            Some(130),
+            "Ctrl-C exits 130 after a clean stop"
+        );
+    }
+    true
+}
+
+#[test]
+fn resume_after_kill_9_equals_uninterrupted_run() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "medium.yaml", MEDIUM);
+    let full = t.path().join("full");
+    let t0 = Instant::now();
+    ok(&run_into(&g, &full, &["--threads", "2"]));
+    let whole = t0.elapsed();
+    // Kill at several moments of the run, resuming in between.
+    let dir = t.path().join("killed");
+    let mut killed = 0;
+    for frac in [0.15, 0.4, 0.7] {
+        if kill_after(&g, &dir, whole.mul_f64(frac), "-KILL") {
+            killed += 1;
+        }
+        let st = rsem(&["status", &dir.display().to_string()]);
+        let text = String::from_utf8_lossy(&st.stdout).to_string();
+        assert!(!text.contains("DUPLICATED"), "{text}");
+    }
+    assert!(
+        killed > 0,
+        "the sweep was never interrupted: make MEDIUM longer"
+    );
+    ok(&run_into(&g, &dir, &["--threads", "2"]));
+    assert_same_dataset(&full, &dir);
+    let st = rsem(&["status", &dir.display().to_string()]);
+    assert_eq!(st.status.code(), Some(0));
+}
+
+#[test]
+fn ctrl_c_commits_finished_runs_and_resume_completes() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "medium.yaml", MEDIUM);
+    let full = t.path().join("full");
+    let t0 = Instant::now();
+    ok(&run_into(&g, &full, &["--threads", "2"]));
+    let whole = t0.elapsed();
+    let dir = t.path().join("int");
+    let interrupted = kill_after(&g, &dir, whole.mul_f64(0.5), "-INT");
+    assert!(interrupted, "the sweep ended before the signal");
+    let st = rsem(&["status", &dir.display().to_string()]);
+    let text = String::from_utf8_lossy(&st.stdout).to_string();
+    assert!(!text.contains("DUPLICATED"), "{text}");
+    ok(&run_into(&g, &dir, &[]));
+    assert_same_dataset(&full, &dir);
+}
+
+#[test]
+fn orphan_parts_from_a_crash_between_renames_are_removed() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let (a, b) = (t.path().join("a"), t.path().join("b"));
+    ok(&run_into(&g, &a, &["--shard", "0/2"]));
+    // A part renamed into place whose manifest entry never was: as after a crash.
+    let part = std::fs::read_dir(a.join("test_returns"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    std::fs::copy(
+        &part,
+        a.join("test_returns")
+            .join("part-99999999-deadbeef.parquet"),
+    )
+    .unwrap();
+    ok(&run_into(&g, &a, &[]));
+    ok(&run_into(&g, &b, &[]));
+    assert_same_dataset(&a, &b);
+}
+
+#[test]
+fn rerun_of_complete_dataset_is_a_no_op() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let a = t.path().join("a");
+    ok(&run_into(&g, &a, &[]));
+    let before = dataset(&a);
+    let out = rsem(&["run", &g, "--out", &a.display().to_string()]);
+    ok(&out);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("15 already committed, 0 committed now"));
+    assert_eq!(before, dataset(&a));
+}
+
+#[test]
+fn foreign_dataset_is_refused_unless_force() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let other = grid_file(
+        t.path(),
+        "other.yaml",
+        &TINY
+            .replace("seeds: 5", "seeds: 2")
+            .replace("name: tiny", "name: other"),
+    );
+    let a = t.path().join("a");
+    ok(&run_into(&g, &a, &[]));
+    let out = run_into(&other, &a, &[]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("different grid") && err.contains("--force"),
+        "{err}"
+    );
+    ok(&run_into(&other, &a, &["--force"]));
+    assert_eq!(dataset(&a)[2].len(), 6);
+}
+
+#[test]
+fn bad_input_exits_2_and_writes_nothing() {
+    let t = tempfile::tempdir().unwrap();
+    let cases: Vec<(&str, String, &[&str])> = vec![
+        (
+            "unknown key",
+            TINY.replace("baseline: standardize", "basline: standardize"),
+            &["basline", ":4:"],
+        ),
+        (
+            "wrong type",
+            TINY.replace("train_episodes: 40", "train_episodes: many"),
+            &["train_episodes", "many", ":3:"],
+        ),
+        (
+            "non-finite beta",
+            TINY.replace("[-0.01, 0.0, 0.01]", "[-0.01, .nan]"),
+            &["beta", "NaN", ":6:"],
+        ),
+        (
+            "zero episodes",
+            TINY.replace("train_episodes: 40", "train_episodes: 0"),
+            &["train_episodes", ":3:"],
+        ),
+        (
+            "zero hidden",
+            TINY.replace("baseline: standardize", "hidden: 0"),
+            &["hidden", ":4:"],
+        ),
+        (
+            "gamma",
+            TINY.replace("baseline: standardize", "gamma: 1.01"),
+            &["gamma", "1.01", ":4:"],
+        ),
+        (
+            "N = 0",
+            TINY.replace("baseline: standardize", "episodes_per_iter: 0"),
+            &["episodes_per_iter", ":4:"],
+        ),
+        (
+            "K = 0",
+            TINY.replace("baseline: standardize", "m_steps: 0"),
+            &["m_steps", ":4:"],
+        ),
+        (
+            "empty list",
+            TINY.replace("[-0.01, 0.0, 0.01]", "[]"),
+            &["beta", "empty", ":6:"],
+        ),
+        (
+            "duplicate",
+            TINY.replace("[-0.01, 0.0, 0.01]", "[0.01, 0.01]"),
+            &["beta", "duplicate", ":6:"],
+        ),
+    ];
+    for (what, text, needles) in cases {
+        let g = grid_file(t.path(), "bad.yaml", &text);
+        let out_dir = t.path().join("never");
+        let out = run_into(&g, &out_dir, &[]);
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert_eq!(out.status.code(), Some(2), "{what}: {err}");
+        assert!(err.contains("bad.yaml"), "{what}: names the file: {err}");
+        for n in needles {
+            assert!(err.contains(n), "{what}: expected {n:?} in {err}");
+        }
+        assert!(!out_dir.exists(), "{what}: nothing written");
+        let v = rsem(&["grid", &g]);
+        assert_eq!(
+            v.status.code(),
+            Some(2),
+            "{what}: `rsem grid` rejects it too"
+        );
+    }
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    for bad in [["--shard", "2/2"], ["--threads", "0"]] {
+        let out = run_into(&g, &t.path().join("never"), &bad);
+        assert_eq!(out.status.code(), Some(2));
+        assert!(!t.path().join("never").exists());
+    }
+    let out = rsem(&["run", &t.path().join("missing.yaml").display().to_string()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.yaml"));
+}
+
+#[test]
+fn unwritable_output_is_an_error_exit_1() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    // A path under a regular file can never be created, even as root.
+    let f = t.path().join("file");
+    std::fs::write(&f, "x").unwrap();
+    let out = run_into(&g, &f.join("out"), &[]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot create output directory"));
+}
+
+#[test]
+fn full_disk_is_an_error_exit_1_not_a_silent_partial() {
+    // /dev/full makes every write fail with ENOSPC; a part file must never appear.
+    if !Path::new("/dev/full").exists() {
+        eprintln!("skipped: no /dev/full");
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let d = t.path().join("d");
+    ok(&run_into(&g, &d, &["--shard", "0/3"]));
+    let before = dataset(&d);
+    // Point the temporary directory at a full device.
+    std::fs::remove_dir_all(d.join(".tmp")).unwrap();
+    std::os::unix::fs::symlink("/dev/full", d.join(".tmp")).ok();
+    let out = run_into(&g, &d, &[]);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(before, dataset(&d), "nothing partial was added");
+}
+
+#[test]
+fn grid_command_prints_runs_and_axes() {
+    let out = rsem(&["grid", &repo("experiments/paper.yaml")]);
+    ok(&out);
+    let s = String::from_utf8_lossy(&out.stdout);
+    assert!(s.contains("300 runs"), "{s}");
+    assert!(s.contains("beta: 3 values"), "{s}");
+    assert!(s.contains("seeds: 100 values [0..99]"), "{s}");
+    let out = rsem(&["run", "--help"]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("Examples:"));
+}

@@ -1,0 +1,106 @@
+//! Helpers shared by the end-to-end tests: run the binary, read a dataset back.
+#![allow(dead_code)]
+
+use arrow_array::{Array, RecordBatch};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+pub fn bin() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_rsem"))
+}
+
+pub fn rsem(args: &[&str]) -> Output {
+    Command::new(bin()).args(args).output().expect("rsem runs")
+}
+
+pub fn repo(p: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(p)
+        .display()
+        .to_string()
+}
+
+/// Write a grid file into `dir` and return its path.
+pub fn grid_file(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.display().to_string()
+}
+
+pub fn cell(a: &dyn Array, i: usize) -> String {
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::*;
+    use arrow_schema::DataType::*;
+    match a.data_type() {
+        UInt64 => a.as_primitive::<UInt64Type>().value(i).to_string(),
+        UInt32 => a.as_primitive::<UInt32Type>().value(i).to_string(),
+        Float64 => format!("{:?}", a.as_primitive::<Float64Type>().value(i)),
+        Boolean => a.as_boolean().value(i).to_string(),
+        Utf8 => a.as_string::<i32>().value(i).to_string(),
+        t => panic!("unexpected column type {t}"),
+    }
+}
+
+/// Every row of every part file of `table` (a directory, or a single file), as strings,
+/// sorted; columns named in `skip` (e.g. wall-clock times) are left out.
+pub fn rows(path: &Path, skip: &[&str]) -> Vec<String> {
+    let files: Vec<PathBuf> = if path.is_dir() {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(path)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "parquet"))
+            .collect();
+        v.sort();
+        v
+    } else {
+        vec![path.to_path_buf()]
+    };
+    let mut out = Vec::new();
+    for f in files {
+        let r = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&f).unwrap())
+            .unwrap()
+            .build()
+            .unwrap();
+        for b in r {
+            let b: RecordBatch = b.unwrap();
+            let keep: Vec<usize> = (0..b.num_columns())
+                .filter(|&c| !skip.contains(&b.schema().field(c).name().as_str()))
+                .collect();
+            for i in 0..b.num_rows() {
+                let row: Vec<String> = keep
+                    .iter()
+                    .map(|&c| cell(b.column(c).as_ref(), i))
+                    .collect();
+                out.push(row.join(","));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The whole dataset's content (all three tables), independent of part files and row order.
+pub fn dataset(dir: &Path) -> Vec<Vec<String>> {
+    vec![
+        rows(&dir.join("test_returns"), &[]),
+        rows(&dir.join("train_curves"), &[]),
+        rows(&dir.join("runs"), &["wall_s"]),
+    ]
+}
+
+pub fn assert_same_dataset(a: &Path, b: &Path) {
+    let (da, db) = (dataset(a), dataset(b));
+    for (t, (x, y)) in ["test_returns", "train_curves", "runs"]
+        .iter()
+        .zip(da.iter().zip(&db))
+    {
+        assert_eq!(x.len(), y.len(), "{t}: row counts differ");
+        assert!(
+            x == y,
+            "{t}: contents differ between {} and {}",
+            a.display(),
+            b.display()
+        );
+    }
+}

@@ -1,0 +1,981 @@
+//! The Monte-Carlo EM trainer `rsem::em` (risk-sensitive REINFORCE, the paper's eq. 8/9).
+//!
+//! Pinned here:
+//! - the E-step weights: `reward_to_go` by hand, `step_weights` for β > 0, β < 0, β = 0
+//!   (w = R_t), trajectory weighting (eq. 9), log-space normalisation (finite for β = ±5
+//!   on 200-step returns, equal to e^{βR}/mean(e^{βR}) where that is finite), baselines;
+//! - **eq. (8) to the last bit**: SGD, N = K = 1, raw weights, summed: `train_pack`'s
+//!   final parameters equal a hand-written loop θ ← θ + α·sign(β)·Σ_t e^{βR_t}∇log π(a_t|s_t)
+//!   (w = R_t for β = 0) over the same rollout, bit for bit, for 1 and 3 episodes and
+//!   β ∈ {−0.01, 0, +0.01}; and equal to the same update computed in f64 from
+//!   `log_prob_and_grad` up to f32 rounding (so the bit test is not merely the trainer
+//!   compared with itself);
+//! - the direction of the risk-sensitive update on a fixed failing episode (β < 0 descends
+//!   the e^{βR}-weighted log-likelihood, i.e. pushes down the actions just before the
+//!   failure; β ≥ 0 ascends its own);
+//! - a pack's results equal each agent run alone, whatever the pack's other agents, the
+//!   lane position and L (training and testing), also next to a diverging agent;
+//! - same seed ⇒ same initial parameters and same test initial states for every β;
+//! - the divergence guard; N > 1 and K > 1; proptest invariants of the weights.
+//!
+//! Why: the dataset's claims about tails of the return distribution rest on the trainer
+//! implementing the paper's update exactly and on paired, pack-independent runs.
+
+// Index loops over parallel arrays (state components, steps, lanes) read better here.
+#![allow(clippy::needless_range_loop)]
+
+use proptest::prelude::*;
+use rand_core::Rng;
+use rsem::cartpole::{reset_state, Batch, LanePhysics, Physics};
+use rsem::config::{Baseline, Reduce, RunConfig, Status, Weighting};
+use rsem::em::{
+    initial_params, reward_to_go, step_weights, train_pack, Agent, TrainOutcome, LANES,
+};
+use rsem::evaluate::test_pack;
+use rsem::optim::{OptimizerKind, Schedule};
+use rsem::policy::{self, accumulate_grad, forward, log_prob_and_grad, Layout};
+use rsem::real::Real;
+use rsem::rng::{stream, Purpose};
+
+fn close(a: f64, b: f64, rel: f64) -> bool {
+    (a - b).abs() <= rel * a.abs().max(b.abs()) + 1e-300
+}
+
+// ---------------------------------------------------------------------------------------
+// E-step weights
+// ---------------------------------------------------------------------------------------
+
+#[test]
+fn reward_to_go_by_hand() {
+    assert_eq!(reward_to_go(0, 0.5), Vec::<f64>::new());
+    assert_eq!(reward_to_go(1, 0.5), vec![1.0]);
+    assert_eq!(reward_to_go(1, 0.99), vec![1.0]);
+    // γ = 0.5: R_2 = 1, R_1 = 1 + 0.5 = 1.5, R_0 = 1 + 0.5·1.5 = 1.75 (exact in binary).
+    assert_eq!(reward_to_go(3, 0.5), vec![1.75, 1.5, 1.0]);
+    // γ = 1: undiscounted, R_t = len − t.
+    assert_eq!(reward_to_go(4, 1.0), vec![4.0, 3.0, 2.0, 1.0]);
+    // γ = 0.99, 200 steps: R_0 = (1 − 0.99²⁰⁰)/(1 − 0.99) = 86.6020...
+    let r = reward_to_go(200, 0.99);
+    assert!(
+        close(r[0], (1.0 - 0.99f64.powi(200)) / 0.01, 1e-12),
+        "{}",
+        r[0]
+    );
+    assert_eq!(r[199], 1.0);
+}
+
+#[test]
+fn step_weights_by_hand() {
+    let rtg = vec![reward_to_go(3, 0.5)]; // [1.75, 1.5, 1]
+    let none = Baseline::None;
+    // β > 0: e^{βR_t}.
+    let w = step_weights(&rtg, 0.4, Weighting::RewardToGo, false, none);
+    let want: Vec<f64> = [1.75f64, 1.5, 1.0]
+        .iter()
+        .map(|r| (0.4 * r).exp())
+        .collect();
+    assert_eq!(w, vec![want]);
+    // β < 0: e^{βR_t}, largest on the last step.
+    let w = step_weights(&rtg, -2.0, Weighting::RewardToGo, false, none);
+    let want: Vec<f64> = [1.75f64, 1.5, 1.0]
+        .iter()
+        .map(|r| (-2.0 * r).exp())
+        .collect();
+    assert_eq!(w, vec![want]);
+    assert!(w[0][2] > w[0][1] && w[0][1] > w[0][0]);
+    // β = 0: REINFORCE, w = R_t (normalisation does not apply).
+    for normalize in [false, true] {
+        let w = step_weights(&rtg, 0.0, Weighting::RewardToGo, normalize, none);
+        assert_eq!(w, vec![vec![1.75, 1.5, 1.0]]);
+    }
+    // Eq. (9): trajectory weighting, the whole return on every step.
+    let two = vec![reward_to_go(3, 0.5), reward_to_go(2, 0.5)]; // R_0 = 1.75 and 1.5
+    let w = step_weights(&two, 0.4, Weighting::Trajectory, false, none);
+    assert_eq!(
+        w,
+        vec![
+            vec![(0.4f64 * 1.75).exp(); 3],
+            vec![(0.4f64 * 1.5).exp(); 2]
+        ]
+    );
+    let w = step_weights(&two, 0.0, Weighting::Trajectory, false, none);
+    assert_eq!(w, vec![vec![1.75; 3], vec![1.5; 2]]);
+    // Shapes follow the episodes.
+    let w = step_weights(
+        &two,
+        -1.0,
+        Weighting::RewardToGo,
+        true,
+        Baseline::Standardize,
+    );
+    assert_eq!(w.iter().map(|e| e.len()).collect::<Vec<_>>(), vec![3, 2]);
+}
+
+#[test]
+fn normalized_weights_are_finite_and_equal_the_ratio() {
+    // γ = 1 and 200-step returns: e^{5·200} overflows, e^{−5·200} underflows; in log space
+    // every weight is finite and their mean is 1.
+    for weighting in [Weighting::RewardToGo, Weighting::Trajectory] {
+        let rtg = vec![
+            reward_to_go(200, 1.0),
+            reward_to_go(37, 1.0),
+            reward_to_go(1, 1.0),
+        ];
+        for beta in [5.0, -5.0] {
+            let raw = step_weights(&rtg, beta, weighting, false, Baseline::None);
+            assert!(
+                raw.iter().flatten().any(|v| !v.is_finite() || *v == 0.0),
+                "γ=1 should overflow/underflow raw"
+            );
+            let w = step_weights(&rtg, beta, weighting, true, Baseline::None);
+            let flat: Vec<f64> = w.iter().flatten().copied().collect();
+            assert!(
+                flat.iter().all(|v| v.is_finite() && *v >= 0.0),
+                "β={beta}: {flat:?}"
+            );
+            let mean = flat.iter().sum::<f64>() / flat.len() as f64;
+            assert!(close(mean, 1.0, 1e-12), "β={beta}: mean {mean}");
+        }
+        // γ = 0.99: R ≤ 86.6, e^{±5R} finite, so the normalised weights can be compared with
+        // the ratio e^{βR}/mean(e^{βR}) computed directly.
+        let rtg = vec![
+            reward_to_go(200, 0.99),
+            reward_to_go(37, 0.99),
+            reward_to_go(1, 0.99),
+        ];
+        for beta in [5.0, -5.0, 0.01, -0.3] {
+            let raw = step_weights(&rtg, beta, weighting, false, Baseline::None);
+            let flat: Vec<f64> = raw.iter().flatten().copied().collect();
+            assert!(flat.iter().all(|v| v.is_finite() && *v > 0.0));
+            let mean = flat.iter().sum::<f64>() / flat.len() as f64;
+            let w = step_weights(&rtg, beta, weighting, true, Baseline::None);
+            for (n, ep) in w.iter().enumerate() {
+                for (t, v) in ep.iter().enumerate() {
+                    assert!(
+                        close(*v, raw[n][t] / mean, 1e-11),
+                        "β={beta} ep {n} t {t}: {v} vs {}",
+                        raw[n][t] / mean
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn baselines() {
+    let rtg = vec![
+        reward_to_go(50, 0.99),
+        reward_to_go(13, 0.99),
+        reward_to_go(200, 0.99),
+    ];
+    for beta in [0.0, 0.02, -0.05] {
+        for normalize in [false, true] {
+            let plain = step_weights(&rtg, beta, Weighting::RewardToGo, normalize, Baseline::None);
+            let flat: Vec<f64> = plain.iter().flatten().copied().collect();
+            let n = flat.len() as f64;
+            let mean = flat.iter().sum::<f64>() / n;
+            // batch mean: w − mean(w), sums to 0.
+            let bm = step_weights(
+                &rtg,
+                beta,
+                Weighting::RewardToGo,
+                normalize,
+                Baseline::BatchMean,
+            );
+            let bmf: Vec<f64> = bm.iter().flatten().copied().collect();
+            let sum: f64 = bmf.iter().sum();
+            let scale: f64 = bmf.iter().map(|v| v.abs()).sum();
+            assert!(sum.abs() <= 1e-12 * scale, "β={beta}: sum {sum}");
+            for (a, b) in bmf.iter().zip(&flat) {
+                assert!(close(*a, b - mean, 1e-12) || (a - (b - mean)).abs() < 1e-12 * mean.abs());
+            }
+            // standardize: mean 0, unbiased std 1 (up to ε = f32::EPSILON in the divisor).
+            let st = step_weights(
+                &rtg,
+                beta,
+                Weighting::RewardToGo,
+                normalize,
+                Baseline::Standardize,
+            );
+            let stf: Vec<f64> = st.iter().flatten().copied().collect();
+            let m = stf.iter().sum::<f64>() / n;
+            let var = stf.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (n - 1.0);
+            assert!(m.abs() <= 1e-12, "β={beta}: mean {m}");
+            assert!(
+                (var.sqrt() - 1.0).abs() <= 1e-6,
+                "β={beta}: std {}",
+                var.sqrt()
+            );
+        }
+    }
+    // A constant batch: standardize gives 0 (std 0, divided by ε), not NaN.
+    let w = step_weights(
+        &[vec![3.0, 3.0, 3.0]],
+        0.0,
+        Weighting::RewardToGo,
+        false,
+        Baseline::Standardize,
+    );
+    assert_eq!(w, vec![vec![0.0; 3]]);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+
+    #[test]
+    fn normalized_weights_finite_for_any_beta(
+        beta in -10.0f64..10.0,
+        lens in proptest::collection::vec(1usize..=200, 1..6),
+        gamma in prop_oneof![Just(1.0f64), Just(0.99f64), 0.5f64..1.0],
+        traj in any::<bool>(),
+    ) {
+        let weighting = if traj { Weighting::Trajectory } else { Weighting::RewardToGo };
+        let rtg: Vec<Vec<f64>> = lens.iter().map(|&l| reward_to_go(l, gamma)).collect();
+        let w = step_weights(&rtg, beta, weighting, true, Baseline::None);
+        let flat: Vec<f64> = w.iter().flatten().copied().collect();
+        prop_assert_eq!(flat.len(), lens.iter().sum::<usize>());
+        prop_assert!(flat.iter().all(|v| v.is_finite() && *v >= 0.0));
+        if beta != 0.0 {
+            let mean = flat.iter().sum::<f64>() / flat.len() as f64;
+            prop_assert!((mean - 1.0).abs() <= 1e-9, "mean {}", mean);
+        }
+        // Baselines: the sum is 0 up to rounding *of the weights before the baseline* (with
+        // trajectory weighting and β = 0 all weights are equal and w − mean(w) is pure
+        // rounding noise, so the tolerance must not be relative to the result itself).
+        let n = flat.len() as f64;
+        let abs_sum: f64 = flat.iter().map(|v| v.abs()).sum();
+        let mean = flat.iter().sum::<f64>() / n;
+        let ss: f64 = flat.iter().map(|v| (v - mean) * (v - mean)).sum();
+        let std = if flat.len() > 1 { (ss / (n - 1.0)).sqrt() } else { 0.0 };
+        for (baseline, scale) in [
+            (Baseline::BatchMean, 1.0),
+            (Baseline::Standardize, 1.0 / (std + f32::EPSILON as f64)),
+        ] {
+            let b = step_weights(&rtg, beta, weighting, true, baseline);
+            let bf: Vec<f64> = b.iter().flatten().copied().collect();
+            prop_assert!(bf.iter().all(|v| v.is_finite()));
+            let sum: f64 = bf.iter().sum();
+            prop_assert!(
+                sum.abs() <= 1e-12 * scale * abs_sum,
+                "{:?}: sum {} vs weights' abs sum {}", baseline, sum, abs_sum
+            );
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// A hand-written reference trainer (L = 1, SGD, N = K = 1, raw weights, summed)
+// ---------------------------------------------------------------------------------------
+
+/// One recorded training episode.
+struct Episode {
+    obs: Vec<[[f32; 1]; 4]>,
+    right: Vec<bool>,
+    terminated: bool,
+}
+
+/// Reproduce the trainer's rollout of `episode` for one agent: the stream
+/// (seed, train, episode) first draws the reset state, then one u64 per step, turned into
+/// a uniform u; the action is "push right" iff u < σ(d); f32 SoA physics.
+fn reference_rollout(cfg: &RunConfig, params: &[[f32; 1]], seed: u64, episode: u64) -> Episode {
+    let lay = Layout::new(cfg.hidden as usize);
+    let phys = LanePhysics::<f32>::new(&cfg.train_model);
+    let mut rng = stream(seed, Purpose::Train, episode);
+    let mut b = Batch::<f32, 1>::default();
+    b.reset_lane(0, &reset_state(&mut rng));
+    let mut pre = vec![[0.0f32; 1]; lay.hidden];
+    let mut ep = Episode {
+        obs: Vec::new(),
+        right: Vec::new(),
+        terminated: false,
+    };
+    while b.alive[0] {
+        let obs = [[b.x[0]], [b.x_dot[0]], [b.theta[0]], [b.theta_dot[0]]];
+        let d = forward(lay, params, &obs, &mut pre);
+        let u = f32::unit_from_bits(rng.next_u64());
+        let right = u < d[0].sigmoid();
+        ep.obs.push(obs);
+        ep.right.push(right);
+        b.step(&[right], &phys, cfg.max_steps);
+    }
+    ep.terminated = b.terminated[0];
+    assert_eq!(b.steps[0] as usize, ep.obs.len());
+    ep
+}
+
+/// R_t = Σ_{t' ≥ t} γ^{t'−t}·1, by the backward recursion R_t = 1 + γ R_{t+1}.
+fn hand_reward_to_go(len: usize, gamma: f64) -> Vec<f64> {
+    let mut r = vec![0.0; len];
+    let mut next = 0.0;
+    for t in (0..len).rev() {
+        r[t] = 1.0 + gamma * next;
+        next = r[t];
+    }
+    r
+}
+
+/// Eq. (8) weights: e^{βR_t}, and R_t for β = 0.
+fn eq8_weights(beta: f64, rtg: &[f64]) -> Vec<f64> {
+    rtg.iter()
+        .map(|&r| if beta == 0.0 { r } else { (beta * r).exp() })
+        .collect()
+}
+
+fn sign(beta: f64) -> f64 {
+    if beta < 0.0 {
+        -1.0
+    } else {
+        1.0
+    }
+}
+
+/// θ ← θ + α·sign(β)·Σ_t w_t ∇log π(a_t|s_t), with the gradient sum accumulated by
+/// `accumulate_grad` (scale w_t as f32) exactly as the formula's Σ reads.
+fn reference_train(cfg: &RunConfig, seed: u64, beta: f64) -> (Vec<u32>, Vec<[f32; 1]>) {
+    let lay = Layout::new(cfg.hidden as usize);
+    let mut params: Vec<[f32; 1]> = policy::pack(&[initial_params(cfg, seed)]);
+    let mut lengths = Vec::new();
+    let alpha = cfg.lr as f32;
+    let sgn = sign(beta) as f32;
+    for e in 0..cfg.train_episodes as u64 {
+        let ep = reference_rollout(cfg, &params, seed, e);
+        let len = ep.obs.len();
+        lengths.push(len as u32);
+        let rtg = hand_reward_to_go(len, cfg.gamma);
+        let w = eq8_weights(beta, &rtg);
+        let mut grad = vec![[0.0f32; 1]; lay.n_params()];
+        let mut pre = vec![[0.0f32; 1]; lay.hidden];
+        for t in 0..len {
+            let d = forward(lay, &params, &ep.obs[t], &mut pre);
+            accumulate_grad(
+                lay,
+                &params,
+                &ep.obs[t],
+                &pre,
+                &d,
+                &[ep.right[t]],
+                &[w[t] as f32],
+                &mut grad,
+            );
+        }
+        for (p, g) in params.iter_mut().zip(&grad) {
+            p[0] += alpha * (sgn * g[0]);
+        }
+    }
+    (lengths, params)
+}
+
+fn eq8_config(train_episodes: u32) -> RunConfig {
+    RunConfig {
+        optimizer: OptimizerKind::Sgd,
+        schedule: Schedule::Constant,
+        lr: 0.01,
+        episodes_per_iter: 1,
+        m_steps: 1,
+        normalize: false,
+        baseline: Baseline::None,
+        reduce: Reduce::Sum,
+        weighting: Weighting::RewardToGo,
+        train_episodes,
+        ..RunConfig::default()
+    }
+}
+
+fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+#[test]
+fn reference_reward_to_go_matches_library_bits() {
+    for len in [1, 2, 3, 17, 200] {
+        for gamma in [0.5, 0.99, 1.0] {
+            assert_eq!(
+                bits(&hand_reward_to_go(len, gamma)),
+                bits(&reward_to_go(len, gamma))
+            );
+        }
+    }
+}
+
+#[test]
+fn eq8_update_bit_for_bit() {
+    let betas = [-0.01, 0.0, 0.01];
+    let seeds = [0u64, 1, 7];
+    for episodes in [1u32, 3] {
+        let cfg = eq8_config(episodes);
+        // One pack holding every (seed, β), so lanes also finish their episodes at
+        // different times (dead steps must add exactly nothing).
+        let agents: Vec<Agent> = seeds
+            .iter()
+            .flat_map(|&seed| betas.iter().map(move |&beta| Agent { seed, beta }))
+            .collect();
+        let outs = train_pack::<LANES>(&cfg, &agents);
+        for (a, out) in agents.iter().zip(&outs) {
+            let (lengths, params) = reference_train(&cfg, a.seed, a.beta);
+            let want: Vec<f64> = params.iter().map(|p| p[0] as f64).collect();
+            assert_eq!(out.status, Status::Ok);
+            assert_eq!(out.lengths, lengths, "{a:?}, {episodes} episodes");
+            assert_eq!(
+                out.env_steps,
+                lengths.iter().map(|&l| l as u64).sum::<u64>()
+            );
+            assert_eq!(
+                bits(&out.params),
+                bits(&want),
+                "{a:?}, {episodes} episodes: params differ in bits"
+            );
+            // And the update really moved θ.
+            assert_ne!(bits(&out.params), bits(&initial_params(&cfg, a.seed)));
+        }
+        // β enters the update: for the same seed the three final parameter vectors differ.
+        for s in 0..seeds.len() {
+            let o = &outs[3 * s..3 * s + 3];
+            assert_ne!(bits(&o[0].params), bits(&o[1].params));
+            assert_ne!(bits(&o[1].params), bits(&o[2].params));
+        }
+    }
+}
+
+/// The same single-episode update computed in f64 from `log_prob_and_grad` (gradient
+/// checked against finite differences in tests/policy.rs) at the trainer's f32 states:
+/// the trainer's update Δθ agrees up to f32 rounding.
+#[test]
+fn eq8_update_matches_f64_formula() {
+    let cfg = eq8_config(1);
+    let h = cfg.hidden as usize;
+    for seed in [0u64, 1, 7, 11] {
+        let theta0_32: Vec<[f32; 1]> = policy::pack(&[initial_params(&cfg, seed)]);
+        let theta0: Vec<f64> = theta0_32.iter().map(|p| p[0] as f64).collect();
+        let ep = reference_rollout(&cfg, &theta0_32, seed, 0);
+        let rtg = reward_to_go(ep.obs.len(), cfg.gamma);
+        for beta in [-0.5, -0.01, 0.0, 0.01, 0.1] {
+            let w = eq8_weights(beta, &rtg);
+            let mut delta = vec![0.0f64; theta0.len()];
+            for t in 0..ep.obs.len() {
+                let s: [f64; 4] = std::array::from_fn(|i| ep.obs[t][i][0] as f64);
+                let (_, g) = log_prob_and_grad(h, &theta0, &s, ep.right[t]);
+                for (d, gk) in delta.iter_mut().zip(&g) {
+                    *d += cfg.lr * sign(beta) * w[t] * gk;
+                }
+            }
+            let out = &train_pack::<1>(&cfg, &[Agent { seed, beta }])[0];
+            let got: Vec<f64> = out.params.iter().zip(&theta0).map(|(p, q)| p - q).collect();
+            let scale = delta.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            assert!(scale > 1e-5, "update too small to test: {scale}");
+            for k in 0..delta.len() {
+                // f32 θ (ulp ≤ 6e-8 at |θ| < 1) and f32 accumulation of the sum.
+                let tol = 2e-7 + 1e-4 * scale;
+                assert!(
+                    (got[k] - delta[k]).abs() <= tol,
+                    "seed {seed} β={beta} param {k}: trainer Δ {} vs f64 {}",
+                    got[k],
+                    delta[k]
+                );
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Direction of the risk-sensitive update
+// ---------------------------------------------------------------------------------------
+
+/// One SGD step (eq. 8) from the same θ⁰ on the same failing episode for β = −0.5, 0, +0.5,
+/// each step scaled to the same small norm ε = 1e-3 (lr = ε/‖update direction‖), taken by
+/// the real trainer; log-probabilities before/after evaluated in f64.
+///
+/// What the math guarantees (first order in ε, and the margins here are ≫ ε²): the step
+/// of β is ±ε·∇L_β/‖∇L_β‖ for L_β(θ) = Σ_t w^β_t log π_θ(a_t|s_t) (w = e^{βR_t}, R_t for
+/// β = 0), descending for β < 0 and ascending for β ≥ 0. So
+/// (i) β < 0 lowers L_β, and by Cauchy–Schwarz lowers it *more than any other step of the
+///     same norm*, in particular the β = 0 step. With β = −0.5 the weights e^{−0.5R_t}
+///     concentrate on the steps just before the failure (R_t = 1, 1.99, 2.97, …: the last 5
+///     steps carry ~90% of the weight, asserted below), so this is the precise form of
+///     "the risk-averse update lowers the probability of the actions shortly before a
+///     failure more than the neutral update does";
+/// (ii) β = 0 raises L_0, and more than the β = −0.5 step;
+/// (iii) β = +0.5 raises L_{+0.5} (weights concentrated on the *early* steps, the ones with
+///     the largest reward-to-go), and more than the β = 0 step.
+///
+/// What it does not guarantee, and is not asserted as a theorem: the *unweighted* sum of
+/// the last 5 log-probabilities. Cross terms ⟨∇log π_t, ∇log π_t'⟩ can make the β < 0 step
+/// raise it slightly (seed 4 here: +1.9e-4, while β = 0 raises it by +8.9e-4); nor does
+/// β > 0 always raise those probabilities less than β = 0 (false for seed 3). The
+/// unweighted comparison "β < 0 leaves the last 5 actions less likely than β = 0 does" holds
+/// for every seed below and is kept as a deterministic regression check only.
+#[test]
+fn risk_averse_step_lowers_the_actions_before_failure() {
+    let base = eq8_config(1);
+    let h = base.hidden as usize;
+    let eps = 1e-3;
+    for seed in 0..6u64 {
+        let theta0_32: Vec<[f32; 1]> = policy::pack(&[initial_params(&base, seed)]);
+        let theta0: Vec<f64> = theta0_32.iter().map(|p| p[0] as f64).collect();
+        let ep = reference_rollout(&base, &theta0_32, seed, 0);
+        let n = ep.obs.len();
+        assert!(
+            ep.terminated && n >= 8,
+            "seed {seed}: want a failing episode, got {n} steps"
+        );
+        let rtg = reward_to_go(n, base.gamma);
+        let states: Vec<[f64; 4]> = ep
+            .obs
+            .iter()
+            .map(|o| std::array::from_fn(|i| o[i][0] as f64))
+            .collect();
+        let lp = |th: &[f64], t: usize| log_prob_and_grad(h, th, &states[t], ep.right[t]).0;
+        let objective = |th: &[f64], beta: f64| {
+            let w = eq8_weights(beta, &rtg);
+            (0..n).map(|t| w[t] * lp(th, t)).sum::<f64>()
+        };
+        let last5 = |th: &[f64]| (n - 5..n).map(|t| lp(th, t)).sum::<f64>();
+        {
+            let w = eq8_weights(-0.5, &rtg);
+            let frac = w[n - 5..].iter().sum::<f64>() / w.iter().sum::<f64>();
+            assert!(frac > 0.85, "seed {seed}: last-5 weight fraction {frac}");
+        }
+        let betas = [-0.5, 0.0, 0.5];
+        // θ' for each β, from the trainer, with lr chosen so that ‖θ' − θ⁰‖ ≈ ε.
+        let after: Vec<Vec<f64>> = betas
+            .iter()
+            .map(|&beta| {
+                let w = eq8_weights(beta, &rtg);
+                let mut u = vec![0.0; theta0.len()];
+                for t in 0..n {
+                    let (_, g) = log_prob_and_grad(h, &theta0, &states[t], ep.right[t]);
+                    for (uk, gk) in u.iter_mut().zip(&g) {
+                        *uk += w[t] * gk;
+                    }
+                }
+                let norm = u.iter().map(|x| x * x).sum::<f64>().sqrt();
+                let cfg = RunConfig {
+                    lr: eps / norm,
+                    ..base.clone()
+                };
+                let out = &train_pack::<1>(&cfg, &[Agent { seed, beta }])[0];
+                assert_eq!(out.lengths, vec![n as u32]);
+                let step: f64 = out
+                    .params
+                    .iter()
+                    .zip(&theta0)
+                    .map(|(a, b)| (a - b).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                assert!(
+                    (step - eps).abs() < 1e-2 * eps,
+                    "seed {seed} β={beta}: step norm {step}"
+                );
+                out.params.clone()
+            })
+            .collect();
+        // change[i][j]: change of L_{betas[j]} under the step of betas[i].
+        let change: Vec<Vec<f64>> = after
+            .iter()
+            .map(|th| {
+                betas
+                    .iter()
+                    .map(|&b| objective(th, b) - objective(&theta0, b))
+                    .collect()
+            })
+            .collect();
+        let d_last5: Vec<f64> = after.iter().map(|th| last5(th) - last5(&theta0)).collect();
+        eprintln!(
+            "seed {seed} (len {n}): ΔL_-0.5 by step β=-0.5/0/+0.5: {:+.2e} {:+.2e} {:+.2e}; \
+             ΔL_0: {:+.2e} {:+.2e} {:+.2e}; ΔL_+0.5: {:+.2e} {:+.2e} {:+.2e}; \
+             Δ Σ last-5 log π: {:+.2e} {:+.2e} {:+.2e}",
+            change[0][0],
+            change[1][0],
+            change[2][0],
+            change[0][1],
+            change[1][1],
+            change[2][1],
+            change[0][2],
+            change[1][2],
+            change[2][2],
+            d_last5[0],
+            d_last5[1],
+            d_last5[2],
+        );
+        // (i) risk-averse: descends its objective, and further than the neutral step.
+        assert!(
+            change[0][0] < 0.0,
+            "seed {seed}: β<0 step did not lower L_β"
+        );
+        assert!(
+            change[0][0] < change[1][0],
+            "seed {seed}: β=0 lowered L_-0.5 more"
+        );
+        // (ii) neutral: ascends L_0, and further than the risk-averse step.
+        assert!(
+            change[1][1] > 0.0 && change[1][1] > change[0][1],
+            "seed {seed}"
+        );
+        // (iii) risk-seeking: ascends L_+0.5, and further than the neutral step.
+        assert!(
+            change[2][2] > 0.0 && change[2][2] > change[1][2],
+            "seed {seed}"
+        );
+        // Regression (not a theorem, see above): the last 5 actions end up less likely
+        // under the risk-averse step than under the neutral one.
+        assert!(d_last5[0] < d_last5[1], "seed {seed}: last-5 {:?}", d_last5);
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Pack independence, pairing across β, divergence, N and K
+// ---------------------------------------------------------------------------------------
+
+/// Everything of an outcome, parameters by bits.
+fn fingerprint(o: &TrainOutcome) -> (Vec<u32>, Status, Vec<u64>, u64) {
+    (o.lengths.clone(), o.status, bits(&o.params), o.env_steps)
+}
+
+fn short_config() -> RunConfig {
+    RunConfig {
+        train_episodes: 30,
+        ..RunConfig::default()
+    }
+}
+
+/// 15 companions with other seeds and βs, including one that diverges (β = 5, raw
+/// weights: e^{5R} overflows f32 within the first few episodes).
+fn companions() -> Vec<Agent> {
+    let betas = [
+        -1.0, -0.1, -0.01, 0.0, 0.01, 0.1, 1.0, 5.0, -0.5, 0.5, 0.0, 0.02, -0.02, 0.3, -3.0,
+    ];
+    betas
+        .iter()
+        .enumerate()
+        .map(|(i, &beta)| Agent {
+            seed: 100 + i as u64,
+            beta,
+        })
+        .collect()
+}
+
+#[test]
+fn pack_results_equal_agents_run_alone() {
+    let cfg = short_config();
+    let target = Agent {
+        seed: 3,
+        beta: -0.01,
+    };
+    let others = companions();
+    let alone16 = &train_pack::<LANES>(&cfg, &[target])[0];
+    let alone1 = &train_pack::<1>(&cfg, &[target])[0];
+    assert_eq!(alone16.status, Status::Ok);
+    assert_eq!(alone16.lengths.len(), 30);
+    assert_eq!(fingerprint(alone16), fingerprint(alone1), "L=16 vs L=1");
+    for pos in [0usize, 9, 15] {
+        let mut agents = others.clone();
+        agents.insert(pos, target);
+        assert_eq!(agents.len(), LANES);
+        let outs = train_pack::<LANES>(&cfg, &agents);
+        assert_eq!(
+            fingerprint(&outs[pos]),
+            fingerprint(alone16),
+            "target at lane {pos}"
+        );
+        // Every other agent of the pack, too, equals its own solo run at L = 1.
+        if pos == 9 {
+            let mut diverged = 0;
+            for (a, o) in agents.iter().zip(&outs) {
+                let solo = &train_pack::<1>(&cfg, &[*a])[0];
+                assert_eq!(fingerprint(o), fingerprint(solo), "{a:?}");
+                diverged += (o.status == Status::Diverged) as usize;
+            }
+            // The pack really contained a diverging lane next to the healthy ones.
+            assert!(diverged >= 1, "expected the β = 5 companion to diverge");
+            assert!(diverged < LANES / 2);
+        }
+    }
+    // A partial pack (5 agents) with the target last.
+    let mut agents = others[..4].to_vec();
+    agents.push(target);
+    let outs = train_pack::<LANES>(&cfg, &agents);
+    assert_eq!(outs.len(), 5);
+    assert_eq!(fingerprint(&outs[4]), fingerprint(alone16));
+}
+
+#[test]
+fn test_pack_results_equal_agents_tested_alone() {
+    let cfg = short_config();
+    let h = cfg.hidden as usize;
+    // Trained agents (distinct parameters) plus raw initial ones.
+    let agents = [
+        Agent {
+            seed: 3,
+            beta: -0.01,
+        },
+        Agent { seed: 4, beta: 0.0 },
+        Agent {
+            seed: 5,
+            beta: 0.01,
+        },
+    ];
+    let mut params: Vec<Vec<f64>> = train_pack::<LANES>(&cfg, &agents)
+        .into_iter()
+        .map(|o| o.params)
+        .collect();
+    let mut seeds: Vec<u64> = agents.iter().map(|a| a.seed).collect();
+    for s in 200..213u64 {
+        params.push(initial_params(&cfg, s));
+        seeds.push(s);
+    }
+    assert_eq!(params.len(), LANES);
+    let model = Physics {
+        length: 0.7,
+        masspole: 0.2,
+        ..Physics::default()
+    };
+    for (phys, greedy) in [
+        (Physics::default(), false),
+        (model, false),
+        (Physics::default(), true),
+    ] {
+        let episodes = 20;
+        let (all, steps_all) = test_pack::<LANES>(h, &params, &seeds, &phys, episodes, 200, greedy);
+        assert_eq!(all.len(), LANES);
+        assert_eq!(
+            steps_all,
+            all.iter().flatten().map(|&v| v as u64).sum::<u64>()
+        );
+        for l in [0usize, 1, 2, 7, 15] {
+            let (solo16, s16) = test_pack::<LANES>(
+                h,
+                &params[l..=l],
+                &seeds[l..=l],
+                &phys,
+                episodes,
+                200,
+                greedy,
+            );
+            let (solo1, s1) = test_pack::<1>(
+                h,
+                &params[l..=l],
+                &seeds[l..=l],
+                &phys,
+                episodes,
+                200,
+                greedy,
+            );
+            assert_eq!(solo16[0], all[l], "lane {l}, greedy {greedy}");
+            assert_eq!(solo1[0], all[l], "lane {l}, greedy {greedy}, L=1");
+            assert_eq!(s16, s1);
+            assert_eq!(solo16[0].len(), episodes as usize);
+            assert!(solo16[0].iter().all(|&v| (1..=200).contains(&v)));
+        }
+        // Reordering the pack moves results with their agents.
+        let rev_p: Vec<Vec<f64>> = params.iter().rev().cloned().collect();
+        let rev_s: Vec<u64> = seeds.iter().rev().copied().collect();
+        let (rev, _) = test_pack::<LANES>(h, &rev_p, &rev_s, &phys, episodes, 200, greedy);
+        for l in 0..LANES {
+            assert_eq!(rev[LANES - 1 - l], all[l]);
+        }
+    }
+}
+
+/// Same seed ⇒ same initial parameters and the same first training episode for every β
+/// (the first E-step runs θ⁰ on the stream (seed, train, 0)); test initial states come
+/// from (seed, test, e) and do not depend on β or on the model.
+#[test]
+fn same_seed_pairs_across_beta() {
+    let cfg = RunConfig {
+        train_episodes: 1,
+        ..RunConfig::default()
+    };
+    for seed in [0u64, 1, 42] {
+        let p = initial_params(&cfg, seed);
+        let direct = policy::init_params(
+            cfg.hidden as usize,
+            &mut stream(seed, Purpose::PolicyInit, 0),
+        );
+        assert_eq!(bits(&p), bits(&direct));
+        assert_ne!(bits(&p), bits(&initial_params(&cfg, seed + 1)));
+        let betas = [-1.0, -0.01, 0.0, 0.01, 1.0];
+        let agents: Vec<Agent> = betas.iter().map(|&beta| Agent { seed, beta }).collect();
+        let outs = train_pack::<LANES>(&cfg, &agents);
+        for o in &outs {
+            assert_eq!(
+                o.lengths, outs[0].lengths,
+                "first episode differs across β (seed {seed})"
+            );
+        }
+        // (Bit-equality of the starting θ for every β is also implied by
+        // `eq8_update_bit_for_bit`, whose reference starts each β from initial_params.)
+    }
+    // Test initial states: a pure function of (seed, e), distinct from the training ones.
+    for seed in [0u64, 1, 42] {
+        for e in 0..5u64 {
+            let a = reset_state(&mut stream(seed, Purpose::Test, e));
+            let b = reset_state(&mut stream(seed, Purpose::Test, e));
+            assert_eq!(a, b);
+            assert!(a.iter().all(|v| v.abs() <= 0.05));
+            assert_ne!(a, reset_state(&mut stream(seed, Purpose::Train, e)));
+            assert_ne!(a, reset_state(&mut stream(seed + 1, Purpose::Test, e)));
+        }
+    }
+    // Test episodes are keyed by seed only (test_pack takes no β): two agents with the same
+    // seed and the same parameters get identical test returns whatever else is packed.
+    let cfg = short_config();
+    let outs = train_pack::<LANES>(
+        &cfg,
+        &[
+            Agent {
+                seed: 8,
+                beta: -0.5,
+            },
+            Agent { seed: 8, beta: 0.5 },
+        ],
+    );
+    let h = cfg.hidden as usize;
+    let p = outs[0].params.clone();
+    let (r, _) = test_pack::<LANES>(
+        h,
+        &[p.clone(), p.clone()],
+        &[8, 8],
+        &Physics::default(),
+        10,
+        200,
+        false,
+    );
+    assert_eq!(r[0], r[1]);
+}
+
+#[test]
+fn divergence_guard() {
+    // SGD with an absurd step and raw e^{5R} weights: diverges in the first update.
+    let cfg = RunConfig {
+        optimizer: OptimizerKind::Sgd,
+        schedule: Schedule::Constant,
+        lr: 1e30,
+        normalize: false,
+        train_episodes: 20,
+        ..RunConfig::default()
+    };
+    let bad = Agent { seed: 1, beta: 5.0 };
+    let out = &train_pack::<LANES>(&cfg, &[bad])[0];
+    assert_eq!(out.status, Status::Diverged);
+    assert!(out.params.is_empty());
+    assert!(
+        !out.lengths.is_empty() && out.lengths.len() < 20,
+        "{:?}",
+        out.lengths
+    );
+    assert!(out
+        .lengths
+        .iter()
+        .all(|&l| (1..=cfg.max_steps).contains(&l)));
+    assert_eq!(
+        out.env_steps,
+        out.lengths.iter().map(|&l| l as u64).sum::<u64>()
+    );
+    assert_eq!(
+        fingerprint(out),
+        fingerprint(&train_pack::<1>(&cfg, &[bad])[0])
+    );
+
+    // Default Adam: β = 5 with raw weights diverges (e^{5R_0} overflows f32 once R_0 > 17.7,
+    // i.e. an episode of ≥ 20 steps), β = ±0.01 do not, and they are unaffected by the
+    // diverging lane next to them.
+    let cfg = short_config();
+    let agents = [
+        Agent {
+            seed: 2,
+            beta: 0.01,
+        },
+        Agent { seed: 1, beta: 5.0 },
+        Agent {
+            seed: 6,
+            beta: -0.01,
+        },
+    ];
+    let outs = train_pack::<LANES>(&cfg, &agents);
+    assert_eq!(outs[1].status, Status::Diverged);
+    assert!(outs[1].params.is_empty());
+    assert!(outs[1].lengths.len() < 30);
+    assert!(outs[1]
+        .lengths
+        .iter()
+        .all(|&l| (1..=cfg.max_steps).contains(&l)));
+    for i in [0usize, 2] {
+        assert_eq!(outs[i].status, Status::Ok);
+        assert!(outs[i].params.iter().all(|v| v.is_finite()));
+        assert_eq!(outs[i].lengths.len(), 30);
+        assert_eq!(
+            fingerprint(&outs[i]),
+            fingerprint(&train_pack::<LANES>(&cfg, &agents[i..=i])[0])
+        );
+    }
+    // Normalisation removes the overflow: the same β = 5 agent stays finite.
+    let norm = RunConfig {
+        normalize: true,
+        ..short_config()
+    };
+    let o = &train_pack::<LANES>(&norm, &[agents[1]])[0];
+    assert_eq!(o.status, Status::Ok);
+    assert!(o.params.iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn several_episodes_and_gradient_steps_per_iteration() {
+    let agents = [
+        Agent {
+            seed: 3,
+            beta: -0.01,
+        },
+        Agent { seed: 4, beta: 0.0 },
+        Agent {
+            seed: 5,
+            beta: 0.02,
+        },
+    ];
+    let run = |n: u32, k: u32| {
+        let cfg = RunConfig {
+            episodes_per_iter: n,
+            m_steps: k,
+            train_episodes: 24,
+            baseline: Baseline::Standardize,
+            ..RunConfig::default()
+        };
+        train_pack::<LANES>(&cfg, &agents)
+    };
+    let n1k1 = run(1, 1);
+    let n4k1 = run(4, 1);
+    let n4k3 = run(4, 3);
+    let n1k3 = run(1, 3);
+    for i in 0..agents.len() {
+        for o in [&n1k1[i], &n4k1[i], &n4k3[i], &n1k3[i]] {
+            assert_eq!(o.status, Status::Ok);
+            assert_eq!(o.lengths.len(), 24, "train_episodes episodes in total");
+            assert_eq!(
+                o.env_steps,
+                o.lengths.iter().map(|&l| l as u64).sum::<u64>()
+            );
+        }
+        // The first E-step samples with θ⁰ in every configuration: N = 4 records four θ⁰
+        // episodes (whatever K), and its first equals the N = 1 run's first.
+        assert_eq!(n4k1[i].lengths[..4], n4k3[i].lengths[..4]);
+        assert_eq!(n4k1[i].lengths[0], n1k1[i].lengths[0]);
+        assert_eq!(n1k1[i].lengths[0], n1k3[i].lengths[0]);
+        // K > 1 and N > 1 change the result.
+        assert_ne!(bits(&n4k3[i].params), bits(&n4k1[i].params));
+        assert_ne!(bits(&n1k3[i].params), bits(&n1k1[i].params));
+        assert_ne!(bits(&n4k1[i].params), bits(&n1k1[i].params));
+    }
+    // Pack independence holds for N, K > 1 as well (raw weights, default Adam).
+    let cfg = RunConfig {
+        episodes_per_iter: 4,
+        m_steps: 3,
+        train_episodes: 24,
+        ..RunConfig::default()
+    };
+    let pack = train_pack::<LANES>(&cfg, &agents);
+    for i in 0..agents.len() {
+        assert_eq!(
+            fingerprint(&pack[i]),
+            fingerprint(&train_pack::<1>(&cfg, &agents[i..=i])[0])
+        );
+    }
+}
