@@ -403,3 +403,29 @@ fn grid_command_prints_runs_and_axes() {
     let out = rsem(&["run", "--help"]);
     assert!(String::from_utf8_lossy(&out.stdout).contains("Examples:"));
 }
+
+#[test]
+fn parquet_footers_carry_version_axes_and_resolved_config() {
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let a = t.path().join("a");
+    ok(&run_into(&g, &a, &[]));
+    for table in ["test_returns", "train_curves", "runs"] {
+        let part = std::fs::read_dir(a.join(table)).unwrap().next().unwrap().unwrap().path();
+        let r = SerializedFileReader::new(std::fs::File::open(&part).unwrap()).unwrap();
+        let kv = r.metadata().file_metadata().key_value_metadata().unwrap().clone();
+        let get = |k: &str| kv.iter().find(|e| e.key == k).and_then(|e| e.value.clone()).unwrap();
+        assert_eq!(get("rsem.version"), env!("CARGO_PKG_VERSION"));
+        assert_eq!(get("rsem.table"), table);
+        assert_eq!(get("rsem.axes"), r#"["beta","seed"]"#);
+        let cfg: serde_json::Value = serde_json::from_str(&get("rsem.config")).unwrap();
+        assert_eq!(cfg["name"], "tiny");
+        assert_eq!(cfg["base"]["train_episodes"], 40);
+        assert_eq!(cfg["base"]["baseline"], "standardize");
+    }
+    // The resolved grid in DIR resumes the same dataset.
+    let own = a.join("grid.yaml").display().to_string();
+    let out = run_into(&own, &a, &[]);
+    ok(&out);
+}
