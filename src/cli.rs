@@ -147,13 +147,13 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             };
             let cancel = Arc::new(AtomicBool::new(false));
             let c = cancel.clone();
-            // A second Ctrl-C falls through to the default behaviour (exit at once);
-            // committed parts stay valid either way.
+            // Ctrl-C and SIGTERM (what SLURM sends on scancel, time limits and preemption)
+            // stop cleanly; a second one exits at once. Committed parts stay valid either way.
             let _ = ctrlc::set_handler(move || {
                 if c.swap(true, Ordering::SeqCst) {
                     std::process::exit(130);
                 }
-                eprintln!("[rsem] interrupted: finishing runs in flight, committing them, then stopping (Ctrl-C again to abort)");
+                eprintln!("[rsem] interrupted: finishing runs in flight, committing them, then stopping (again to abort)");
             });
             let s = run_sweep(&grid, &opts, cancel).map_err(failure)?;
             if !quiet {
@@ -295,7 +295,32 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
     if !unknown.is_empty() {
         println!("INCONSISTENT: run ids outside the grid: {}", id_ranges(&unknown));
     }
-    let ok = missing.is_empty() && dups.is_empty() && unknown.is_empty();
+    // Part files no manifest entry names: left by a crash between the renames of a commit.
+    // Readers that glob the directories would see their rows, so they make the dataset
+    // inconsistent until the next `rsem run` on DIR removes them.
+    let named: std::collections::HashSet<&str> = entries.iter().map(|e| e.part.as_str()).collect();
+    let mut orphans = Vec::new();
+    for t in crate::store::TABLES {
+        if let Ok(rd) = std::fs::read_dir(dir.join(t)) {
+            for e in rd.flatten() {
+                let p = e.path();
+                let stem = p.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+                if p.extension().is_some_and(|x| x == "parquet") && !named.contains(stem.as_str()) {
+                    orphans.push(p.display().to_string());
+                }
+            }
+        }
+    }
+    if !orphans.is_empty() {
+        println!(
+            "UNCOMMITTED: {} part files without a manifest entry (a crash mid-commit; \
+             `rsem run {grid_arg} --out {}` removes them): {}",
+            orphans.len(),
+            dir.display(),
+            orphans.join(", ")
+        );
+    }
+    let ok = missing.is_empty() && dups.is_empty() && unknown.is_empty() && orphans.is_empty();
     println!("{}", if ok { "complete" } else { "incomplete" });
     Ok(if ok { 0 } else { 3 })
 }

@@ -211,6 +211,23 @@ fn ctrl_c_commits_finished_runs_and_resume_completes() {
 }
 
 #[test]
+fn sigterm_commits_finished_runs_like_ctrl_c() {
+    // SLURM sends SIGTERM on scancel, time limits and preemption.
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "medium.yaml", MEDIUM);
+    let full = t.path().join("full");
+    let t0 = Instant::now();
+    ok(&run_into(&g, &full, &["--threads", "2"]));
+    let whole = t0.elapsed();
+    let dir = t.path().join("term");
+    assert!(kill_after(&g, &dir, whole.mul_f64(0.5), "-TERM"), "the sweep ended before the signal");
+    let committed = dataset(&dir)[2].len();
+    assert!(committed > 0, "finished runs were committed on SIGTERM");
+    ok(&run_into(&g, &dir, &[]));
+    assert_same_dataset(&full, &dir);
+}
+
+#[test]
 fn orphan_parts_from_a_crash_between_renames_are_removed() {
     let t = tempfile::tempdir().unwrap();
     let g = grid_file(t.path(), "tiny.yaml", TINY);
@@ -229,9 +246,14 @@ fn orphan_parts_from_a_crash_between_renames_are_removed() {
             .join("part-99999999-deadbeef.parquet"),
     )
     .unwrap();
+    let st = rsem(&["status", &a.display().to_string()]);
+    assert_eq!(st.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&st.stdout).contains("UNCOMMITTED: 1 part files"));
     ok(&run_into(&g, &a, &[]));
     ok(&run_into(&g, &b, &[]));
     assert_same_dataset(&a, &b);
+    let st = rsem(&["status", &a.display().to_string()]);
+    assert_eq!(st.status.code(), Some(0), "{}", String::from_utf8_lossy(&st.stdout));
 }
 
 #[test]
