@@ -153,12 +153,8 @@ fn kill_after(grid: &str, dir: &Path, after: Duration, signal: &str) -> bool {
         .unwrap();
     assert!(st.success());
     let code = child.wait().unwrap();
-    if signal == "-INT" {
-        assert_eq!(
-            code.code(),
-            Some(130),
-            "Ctrl-C exits 130 after a clean stop"
-        );
+    if signal != "-KILL" {
+        assert_eq!(code.code(), Some(130), "{signal} exits 130 after a clean stop");
     }
     true
 }
@@ -192,8 +188,9 @@ fn resume_after_kill_9_equals_uninterrupted_run() {
     assert_eq!(st.status.code(), Some(0));
 }
 
-#[test]
-fn ctrl_c_commits_finished_runs_and_resume_completes() {
+/// Interrupt a sweep half-way with `signal`: it must exit 130 after committing the runs
+/// that finished, leave a consistent dataset, and resume to the uninterrupted result.
+fn interrupt_then_resume(signal: &str) {
     let t = tempfile::tempdir().unwrap();
     let g = grid_file(t.path(), "medium.yaml", MEDIUM);
     let full = t.path().join("full");
@@ -201,30 +198,25 @@ fn ctrl_c_commits_finished_runs_and_resume_completes() {
     ok(&run_into(&g, &full, &["--threads", "2"]));
     let whole = t0.elapsed();
     let dir = t.path().join("int");
-    let interrupted = kill_after(&g, &dir, whole.mul_f64(0.5), "-INT");
+    let interrupted = kill_after(&g, &dir, whole.mul_f64(0.5), signal);
     assert!(interrupted, "the sweep ended before the signal");
+    assert!(!dataset(&dir)[2].is_empty(), "finished runs were committed on {signal}");
     let st = rsem(&["status", &dir.display().to_string()]);
     let text = String::from_utf8_lossy(&st.stdout).to_string();
-    assert!(!text.contains("DUPLICATED"), "{text}");
+    assert!(!text.contains("DUPLICATED") && !text.contains("UNCOMMITTED"), "{text}");
     ok(&run_into(&g, &dir, &[]));
     assert_same_dataset(&full, &dir);
 }
 
 #[test]
+fn ctrl_c_commits_finished_runs_and_resume_completes() {
+    interrupt_then_resume("-INT");
+}
+
+#[test]
 fn sigterm_commits_finished_runs_like_ctrl_c() {
     // SLURM sends SIGTERM on scancel, time limits and preemption.
-    let t = tempfile::tempdir().unwrap();
-    let g = grid_file(t.path(), "medium.yaml", MEDIUM);
-    let full = t.path().join("full");
-    let t0 = Instant::now();
-    ok(&run_into(&g, &full, &["--threads", "2"]));
-    let whole = t0.elapsed();
-    let dir = t.path().join("term");
-    assert!(kill_after(&g, &dir, whole.mul_f64(0.5), "-TERM"), "the sweep ended before the signal");
-    let committed = dataset(&dir)[2].len();
-    assert!(committed > 0, "finished runs were committed on SIGTERM");
-    ok(&run_into(&g, &dir, &[]));
-    assert_same_dataset(&full, &dir);
+    interrupt_then_resume("-TERM");
 }
 
 #[test]
