@@ -5,6 +5,7 @@
 //! dataset incomplete or inconsistent, 130 stopped by Ctrl-C (finished runs committed).
 
 use crate::grid::{parse_shard, Grid, GridError};
+use crate::report::{run_report, ReportOptions};
 use crate::store::read_manifest;
 use crate::sweep::{run_sweep, Progress, SweepOptions};
 use clap::{Parser, Subcommand};
@@ -43,7 +44,7 @@ pub enum Cmd {
         /// Run only shard I of N (runs with run_id % N == I), e.g. 0/4.
         #[arg(long, value_name = "I/N")]
         shard: Option<String>,
-        /// Delete a dataset of another grid in --out and start afresh.
+        /// Delete the dataset in --out (of this grid or another) and start afresh.
         #[arg(long)]
         force: bool,
         /// No progress output.
@@ -216,9 +217,18 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             if window == 0 {
                 return Err(bad_input("--window 0: must be at least 1"));
             }
-            // TEMP-REPORT-WIRING
-            let _ = (dir, threshold, by, reps, quiet);
-            Err(bad_input("report: wiring pending"))
+            let opts = ReportOptions {
+                dir,
+                sigma,
+                window,
+                threshold,
+                by,
+                bootstrap_reps: reps,
+                quiet,
+                ..ReportOptions::default()
+            };
+            run_report(&opts).map_err(failure)?;
+            Ok(0)
         }
     }
 }

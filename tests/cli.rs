@@ -283,6 +283,10 @@ fn foreign_dataset_is_refused_unless_force() {
     );
     ok(&run_into(&other, &a, &["--force"]));
     assert_eq!(dataset(&a)[2].len(), 6);
+    // --force on the same grid starts afresh too: everything is recomputed.
+    let out = rsem(&["run", &other, "--out", &a.display().to_string(), "--force"]);
+    ok(&out);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("0 already committed, 6 committed now"));
 }
 
 #[test]

@@ -82,7 +82,7 @@ fn write_atomic(tmp_dir: &Path, path: &Path, bytes: &[u8]) -> Result<()> {
 
 impl Dataset {
     /// Open `dir` for `grid`, creating it if needed. A `dir` holding another grid's
-    /// dataset is refused unless `force`, which deletes the old dataset first.
+    /// dataset is refused; `force` deletes whatever dataset `dir` holds and starts afresh.
     pub fn open(dir: &Path, grid: &Grid, force: bool) -> Result<Dataset> {
         fs::create_dir_all(dir)
             .with_context(|| format!("cannot create output directory {}", dir.display()))?;
@@ -94,9 +94,11 @@ impl Dataset {
         let _lock = ds.lock()?;
         let want = grid.resolved_yaml();
         let grid_path = dir.join("grid.yaml");
+        if force {
+            ds.wipe()?;
+        }
         match fs::read_to_string(&grid_path) {
             Ok(have) if have == want => {}
-            Ok(_) if force => ds.wipe()?,
             Ok(have) => {
                 let name = serde_norway::from_str::<Grid>(&have)
                     .map(|g| g.name)
@@ -108,16 +110,12 @@ impl Dataset {
                     grid_path.display()
                 );
             }
-            Err(_) if ds.has_parts()? && !force => bail!(
+            Err(_) if ds.has_parts()? => bail!(
                 "{} holds part files but no grid.yaml: not an rsem dataset of this grid; \
                  use another --out, or --force to delete it",
                 dir.display()
             ),
-            Err(_) => {
-                if force {
-                    ds.wipe()?;
-                }
-            }
+            Err(_) => {}
         }
         for t in TABLES.iter().chain(&["manifest", ".tmp"]) {
             fs::create_dir_all(dir.join(t))
