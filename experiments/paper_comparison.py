@@ -68,7 +68,7 @@ def main(d):
                 r = ref["below"].to_numpy()
                 score = (below < r) + 0.5 * (below == r)
                 pf = fmt(ci(score), 2)
-            out.append(f"| {b} | {beta:+g} | {PAPER[beta]} | {fmt(ci(below))} | {np.median(below):.0f} | "
+            out.append(f"| {b} | {(f'{beta:+g}' if beta else '0')} | {PAPER[beta]} | {fmt(ci(below))} | {np.median(below):.0f} | "
                        f"{le_paper:.2f} | {fmt(ci(g['last100'].to_numpy()))} | {learned:.2f} | {pf} |")
     out.append("")
     print("\n".join(out))

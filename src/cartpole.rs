@@ -76,7 +76,11 @@ pub fn step_f64(s: State, action: u8, p: &Physics) -> State {
     let [x, x_dot, theta, theta_dot] = s;
     let total_mass = p.total_mass();
     let polemass_length = p.polemass_length();
-    let force = if action == 1 { p.force_mag } else { -p.force_mag };
+    let force = if action == 1 {
+        p.force_mag
+    } else {
+        -p.force_mag
+    };
     let costheta = theta.cos();
     let sintheta = theta.sin();
     let temp = (force + polemass_length * (theta_dot * theta_dot) * sintheta) / total_mass;
@@ -198,8 +202,7 @@ impl<T: Real, const L: usize> Batch<T, L> {
             let temp =
                 (force + p.polemass_length * (theta_dot * theta_dot) * sintheta) / p.total_mass;
             let thetaacc = (p.gravity * sintheta - costheta * temp)
-                / (p.length
-                    * (p.four_thirds - p.masspole * (costheta * costheta) / p.total_mass));
+                / (p.length * (p.four_thirds - p.masspole * (costheta * costheta) / p.total_mass));
             let xacc = temp - p.polemass_length * thetaacc * costheta / p.total_mass;
             let nx = x + p.tau * x_dot;
             let nxd = x_dot + p.tau * xacc;

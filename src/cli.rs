@@ -22,7 +22,11 @@ Examples:
   rsem run grid.yaml --out d                 # again: resumes, skipping committed runs";
 
 #[derive(Parser, Debug)]
-#[command(name = "rsem", version, about = "Risk-sensitive REINFORCE as Monte-Carlo EM: parallel sweeps, Parquet datasets, tail reports")]
+#[command(
+    name = "rsem",
+    version,
+    about = "Risk-sensitive REINFORCE as Monte-Carlo EM: parallel sweeps, Parquet datasets, tail reports"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub cmd: Cmd,
@@ -35,7 +39,7 @@ pub enum Cmd {
     Run {
         /// Grid YAML; the built-in paper grid (experiments/paper.yaml) if omitted.
         grid: Option<PathBuf>,
-        /// Output directory [default: results/<grid name>].
+        /// Output directory [default: results/GRID_NAME].
         #[arg(long)]
         out: Option<PathBuf>,
         /// Worker threads [default: all cores].
@@ -66,7 +70,9 @@ pub enum Cmd {
         grid: Option<PathBuf>,
     },
     /// Tail statistics with bootstrap CIs, tables and figures into DIR/report/.
-    #[command(after_help = "Example:\n  rsem report results/paper --sigma 0.05 --window 20 --threshold 150")]
+    #[command(
+        after_help = "Example:\n  rsem report results/paper --sigma 0.05 --window 20 --threshold 150"
+    )]
     Report {
         dir: PathBuf,
         /// Tail level σ of the σ-quantile and CVaR.
@@ -128,7 +134,11 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             quiet,
         } => {
             let grid = load_grid(grid.as_deref()).map_err(bad_input)?;
-            let shard = shard.as_deref().map(parse_shard).transpose().map_err(bad_input)?;
+            let shard = shard
+                .as_deref()
+                .map(parse_shard)
+                .transpose()
+                .map_err(bad_input)?;
             if threads == Some(0) {
                 return Err(bad_input("--threads 0: need at least one thread"));
             }
@@ -197,7 +207,11 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
                 "  test: {} episodes × {} model(s), {}",
                 g.base.test_episodes,
                 g.base.test_models.len(),
-                if g.base.test_greedy { "greedy" } else { "sampled actions" }
+                if g.base.test_greedy {
+                    "greedy"
+                } else {
+                    "sampled actions"
+                }
             );
             Ok(0)
         }
@@ -271,7 +285,11 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
     }
     let total = stored.n_runs();
     let missing: Vec<u64> = (0..total).filter(|id| !count.contains_key(id)).collect();
-    let dups: Vec<(u64, u32)> = count.iter().filter(|(_, &c)| c > 1).map(|(&i, &c)| (i, c)).collect();
+    let dups: Vec<(u64, u32)> = count
+        .iter()
+        .filter(|(_, &c)| c > 1)
+        .map(|(&i, &c)| (i, c))
+        .collect();
     let unknown: Vec<u64> = count.keys().copied().filter(|&id| id >= total).collect();
     println!(
         "dataset {} (grid `{}`): {} of {} runs committed in {} parts",
@@ -291,19 +309,32 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
             for id in &missing {
                 *by_shard.entry(id % n).or_insert(0) += 1;
             }
-            let parts: Vec<String> = by_shard.iter().map(|(i, c)| format!("{i}/{n}: {c}")).collect();
+            let parts: Vec<String> = by_shard
+                .iter()
+                .map(|(i, c)| format!("{i}/{n}: {c}"))
+                .collect();
             println!("missing by shard (of {n}): {}", parts.join(", "));
             for i in by_shard.keys() {
-                println!("  rsem run {grid_arg} --out {} --shard {i}/{n}", dir.display());
+                println!(
+                    "  rsem run {grid_arg} --out {} --shard {i}/{n}",
+                    dir.display()
+                );
             }
         }
         println!("to complete: rsem run {grid_arg} --out {}", dir.display());
     }
     if !dups.is_empty() {
-        println!("DUPLICATED: {} runs appear more than once: {:?}", dups.len(), dups);
+        println!(
+            "DUPLICATED: {} runs appear more than once: {:?}",
+            dups.len(),
+            dups
+        );
     }
     if !unknown.is_empty() {
-        println!("INCONSISTENT: run ids outside the grid: {}", id_ranges(&unknown));
+        println!(
+            "INCONSISTENT: run ids outside the grid: {}",
+            id_ranges(&unknown)
+        );
     }
     // Part files no manifest entry names: left by a crash between the renames of a commit.
     // Readers that glob the directories would see their rows, so they make the dataset
@@ -314,7 +345,10 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
         if let Ok(rd) = std::fs::read_dir(dir.join(t)) {
             for e in rd.flatten() {
                 let p = e.path();
-                let stem = p.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+                let stem = p
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().to_string())
+                    .unwrap_or_default();
                 if p.extension().is_some_and(|x| x == "parquet") && !named.contains(stem.as_str()) {
                     orphans.push(p.display().to_string());
                 }

@@ -174,7 +174,10 @@ impl RunConfig {
             return Err(format!("lr must be finite and > 0, got {}", c.lr));
         }
         if !(c.lr_decay.is_finite() && c.lr_decay >= 0.0) {
-            return Err(format!("lr_decay must be finite and >= 0, got {}", c.lr_decay));
+            return Err(format!(
+                "lr_decay must be finite and >= 0, got {}",
+                c.lr_decay
+            ));
         }
         if c.schedule == Schedule::Exponential && !(c.lr_decay > 0.0 && c.lr_decay <= 1.0) {
             return Err(format!(
@@ -188,7 +191,10 @@ impl RunConfig {
             }
         }
         if !(c.adam_eps.is_finite() && c.adam_eps > 0.0) {
-            return Err(format!("adam_eps must be finite and > 0, got {}", c.adam_eps));
+            return Err(format!(
+                "adam_eps must be finite and > 0, got {}",
+                c.adam_eps
+            ));
         }
         if c.episodes_per_iter == 0 {
             return Err("episodes_per_iter (N) must be at least 1, got 0".into());

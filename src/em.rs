@@ -64,7 +64,9 @@ pub fn step_weights(
         Weighting::Trajectory => ep[0],
     };
     let mut w: Vec<Vec<f64>> = if beta == 0.0 {
-        rtg.iter().map(|ep| (0..ep.len()).map(|t| ret(ep, t)).collect()).collect()
+        rtg.iter()
+            .map(|ep| (0..ep.len()).map(|t| ret(ep, t)).collect())
+            .collect()
     } else {
         let shift = if normalize {
             let xs: Vec<f64> = rtg
@@ -76,7 +78,11 @@ pub fn step_weights(
             0.0
         };
         rtg.iter()
-            .map(|ep| (0..ep.len()).map(|t| (beta * ret(ep, t) - shift).exp()).collect())
+            .map(|ep| {
+                (0..ep.len())
+                    .map(|t| (beta * ret(ep, t) - shift).exp())
+                    .collect()
+            })
             .collect()
     };
     if baseline != Baseline::None {
@@ -85,7 +91,11 @@ pub fn step_weights(
             let mean = w.iter().flatten().sum::<f64>() / n as f64;
             let scale = if baseline == Baseline::Standardize {
                 let ss: f64 = w.iter().flatten().map(|v| (v - mean) * (v - mean)).sum();
-                let std = if n > 1 { (ss / (n - 1) as f64).sqrt() } else { 0.0 };
+                let std = if n > 1 {
+                    (ss / (n - 1) as f64).sqrt()
+                } else {
+                    0.0
+                };
                 1.0 / (std + f32::EPSILON as f64)
             } else {
                 1.0
@@ -150,12 +160,18 @@ struct Trajectories<T, const L: usize> {
 }
 
 /// Where a rollout records its observations and actions: the buffers and the episode row.
-pub(crate) type Record<'a, T, const L: usize> =
-    (&'a mut Array2<[[T; L]; 4]>, &'a mut Array2<[bool; L]>, usize);
+pub(crate) type Record<'a, T, const L: usize> = (
+    &'a mut Array2<[[T; L]; 4]>,
+    &'a mut Array2<[bool; L]>,
+    usize,
+);
 
 /// Initial parameters of the agent with this seed (independent of β).
 pub fn initial_params(cfg: &RunConfig, seed: u64) -> Vec<f64> {
-    policy::init_params(cfg.hidden as usize, &mut stream(seed, Purpose::PolicyInit, 0))
+    policy::init_params(
+        cfg.hidden as usize,
+        &mut stream(seed, Purpose::PolicyInit, 0),
+    )
 }
 
 /// Run one episode per lane in lockstep with the current policy, recording into row `n` of

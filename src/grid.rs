@@ -78,7 +78,10 @@ pub const KEYS: &[(&str, Kind)] = &[
     ("gamma", Kind::F64),
     ("optimizer", Kind::Enum(&["adam", "sgd"])),
     ("lr", Kind::F64),
-    ("schedule", Kind::Enum(&["constant", "exponential", "inverse"])),
+    (
+        "schedule",
+        Kind::Enum(&["constant", "exponential", "inverse"]),
+    ),
     ("lr_decay", Kind::F64),
     ("adam_beta1", Kind::F64),
     ("adam_beta2", Kind::F64),
@@ -89,7 +92,10 @@ pub const KEYS: &[(&str, Kind)] = &[
     ("weighting", Kind::Enum(&["reward_to_go", "trajectory"])),
     ("normalize", Kind::Bool),
     ("reduce", Kind::Enum(&["sum", "mean"])),
-    ("baseline", Kind::Enum(&["none", "batch_mean", "standardize"])),
+    (
+        "baseline",
+        Kind::Enum(&["none", "batch_mean", "standardize"]),
+    ),
     ("length", Kind::F64),
     ("masspole", Kind::F64),
     ("masscart", Kind::F64),
@@ -354,7 +360,9 @@ impl<'de> Deserialize<'de> for Seeds {
             }
             fn visit_u64<E: de::Error>(self, n: u64) -> Result<Seeds, E> {
                 if n == 0 {
-                    return Err(E::custom("key `seeds`: invalid value 0: need at least one seed"));
+                    return Err(E::custom(
+                        "key `seeds`: invalid value 0: need at least one seed",
+                    ));
                 }
                 Ok(Seeds((0..n).collect()))
             }
@@ -620,14 +628,20 @@ impl Grid {
 
     /// The built-in paper grid.
     pub fn paper() -> Grid {
-        Grid::parse(PAPER_YAML, "experiments/paper.yaml (built in)").expect("built-in grid is valid")
+        Grid::parse(PAPER_YAML, "experiments/paper.yaml (built in)")
+            .expect("built-in grid is valid")
     }
 
     /// Column names of the axes: `beta` and `seed` always, then the other axes in file
     /// order (β first even when it is not an axis: every analysis groups by it).
     pub fn axis_names(&self) -> Vec<String> {
         let mut v = vec!["beta".to_string(), "seed".to_string()];
-        v.extend(self.axes.iter().filter(|(k, _)| k != "beta").map(|(k, _)| k.clone()));
+        v.extend(
+            self.axes
+                .iter()
+                .filter(|(k, _)| k != "beta")
+                .map(|(k, _)| k.clone()),
+        );
         v
     }
 
@@ -642,7 +656,11 @@ impl Grid {
 
     /// Number of runs.
     pub fn n_runs(&self) -> u64 {
-        self.axes.iter().map(|(_, v)| v.len() as u64).product::<u64>() * self.seeds.len() as u64
+        self.axes
+            .iter()
+            .map(|(_, v)| v.len() as u64)
+            .product::<u64>()
+            * self.seeds.len() as u64
     }
 
     /// Every run, in run_id order.

@@ -72,7 +72,11 @@ pub struct Optimizer<T, const L: usize> {
 
 impl<T: Real, const L: usize> Optimizer<T, L> {
     pub fn new(kind: OptimizerKind, adam: AdamParams, n_params: usize) -> Self {
-        let n_state = if kind == OptimizerKind::Adam { n_params } else { 0 };
+        let n_state = if kind == OptimizerKind::Adam {
+            n_params
+        } else {
+            0
+        };
         Optimizer {
             kind,
             adam,

@@ -195,7 +195,12 @@ pub fn accumulate_grad<T: Real, const L: usize>(
 }
 
 /// Single-agent convenience for tests and tools: log π(a|s) and its gradient, in f64.
-pub fn log_prob_and_grad(hidden: usize, params: &[f64], s: &[f64; 4], right: bool) -> (f64, Vec<f64>) {
+pub fn log_prob_and_grad(
+    hidden: usize,
+    params: &[f64],
+    s: &[f64; 4],
+    right: bool,
+) -> (f64, Vec<f64>) {
     let lay = Layout::new(hidden);
     let p: Vec<[f64; 1]> = params.iter().map(|&v| [v]).collect();
     let obs = [[s[0]], [s[1]], [s[2]], [s[3]]];

@@ -129,7 +129,10 @@ pub fn run_pack(specs: &[RunSpec], width: usize) -> Vec<RunRecord> {
         8 => run_pack_l::<8>(specs),
         4 => run_pack_l::<4>(specs),
         2 => run_pack_l::<2>(specs),
-        _ => specs.iter().flat_map(|s| run_pack_l::<1>(std::slice::from_ref(s))).collect(),
+        _ => specs
+            .iter()
+            .flat_map(|s| run_pack_l::<1>(std::slice::from_ref(s)))
+            .collect(),
     }
 }
 
@@ -144,7 +147,9 @@ fn run_pack_l<const L: usize>(specs: &[RunSpec]) -> Vec<RunRecord> {
         })
         .collect();
     let outs = train_pack::<L>(cfg, &agents);
-    let ok: Vec<usize> = (0..outs.len()).filter(|&i| outs[i].status == Status::Ok).collect();
+    let ok: Vec<usize> = (0..outs.len())
+        .filter(|&i| outs[i].status == Status::Ok)
+        .collect();
     let mut tests: Vec<Vec<Vec<u32>>> = vec![Vec::new(); outs.len()];
     let mut test_steps = vec![0u64; outs.len()];
     if !ok.is_empty() {
@@ -263,7 +268,11 @@ impl Reporter {
 
 /// Run (or resume) the sweep of `grid` into `opts.out`. `cancel` stops it cleanly:
 /// packs not started are skipped, finished runs are committed.
-pub fn run_sweep(grid: &Grid, opts: &SweepOptions, cancel: Arc<AtomicBool>) -> Result<SweepSummary> {
+pub fn run_sweep(
+    grid: &Grid,
+    opts: &SweepOptions,
+    cancel: Arc<AtomicBool>,
+) -> Result<SweepSummary> {
     let t0 = Instant::now();
     let ds = Dataset::open(&opts.out, grid, opts.force)?;
     let done = ds.committed()?;
@@ -317,7 +326,10 @@ pub fn run_sweep(grid: &Grid, opts: &SweepOptions, cancel: Arc<AtomicBool>) -> R
     let mut last_commit = Instant::now();
     let mut result: Result<()> = Ok(());
     for recs in rx.iter() {
-        let steps: u64 = recs.iter().map(|r| r.train_env_steps + r.test_env_steps).sum();
+        let steps: u64 = recs
+            .iter()
+            .map(|r| r.train_env_steps + r.test_env_steps)
+            .sum();
         summary.env_steps += steps;
         summary.diverged += recs.iter().filter(|r| r.status == Status::Diverged).count() as u64;
         rep.advance(recs.len() as u64, steps);

@@ -154,7 +154,11 @@ fn kill_after(grid: &str, dir: &Path, after: Duration, signal: &str) -> bool {
     assert!(st.success());
     let code = child.wait().unwrap();
     if signal != "-KILL" {
-        assert_eq!(code.code(), Some(130), "{signal} exits 130 after a clean stop");
+        assert_eq!(
+            code.code(),
+            Some(130),
+            "{signal} exits 130 after a clean stop"
+        );
     }
     true
 }
@@ -200,10 +204,16 @@ fn interrupt_then_resume(signal: &str) {
     let dir = t.path().join("int");
     let interrupted = kill_after(&g, &dir, whole.mul_f64(0.5), signal);
     assert!(interrupted, "the sweep ended before the signal");
-    assert!(!dataset(&dir)[2].is_empty(), "finished runs were committed on {signal}");
+    assert!(
+        !dataset(&dir)[2].is_empty(),
+        "finished runs were committed on {signal}"
+    );
     let st = rsem(&["status", &dir.display().to_string()]);
     let text = String::from_utf8_lossy(&st.stdout).to_string();
-    assert!(!text.contains("DUPLICATED") && !text.contains("UNCOMMITTED"), "{text}");
+    assert!(
+        !text.contains("DUPLICATED") && !text.contains("UNCOMMITTED"),
+        "{text}"
+    );
     ok(&run_into(&g, &dir, &[]));
     assert_same_dataset(&full, &dir);
 }
@@ -245,7 +255,12 @@ fn orphan_parts_from_a_crash_between_renames_are_removed() {
     ok(&run_into(&g, &b, &[]));
     assert_same_dataset(&a, &b);
     let st = rsem(&["status", &a.display().to_string()]);
-    assert_eq!(st.status.code(), Some(0), "{}", String::from_utf8_lossy(&st.stdout));
+    assert_eq!(
+        st.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&st.stdout)
+    );
 }
 
 #[test]
@@ -430,10 +445,25 @@ fn parquet_footers_carry_version_axes_and_resolved_config() {
     let a = t.path().join("a");
     ok(&run_into(&g, &a, &[]));
     for table in ["test_returns", "train_curves", "runs"] {
-        let part = std::fs::read_dir(a.join(table)).unwrap().next().unwrap().unwrap().path();
+        let part = std::fs::read_dir(a.join(table))
+            .unwrap()
+            .next()
+            .unwrap()
+            .unwrap()
+            .path();
         let r = SerializedFileReader::new(std::fs::File::open(&part).unwrap()).unwrap();
-        let kv = r.metadata().file_metadata().key_value_metadata().unwrap().clone();
-        let get = |k: &str| kv.iter().find(|e| e.key == k).and_then(|e| e.value.clone()).unwrap();
+        let kv = r
+            .metadata()
+            .file_metadata()
+            .key_value_metadata()
+            .unwrap()
+            .clone();
+        let get = |k: &str| {
+            kv.iter()
+                .find(|e| e.key == k)
+                .and_then(|e| e.value.clone())
+                .unwrap()
+        };
         assert_eq!(get("rsem.version"), env!("CARGO_PKG_VERSION"));
         assert_eq!(get("rsem.table"), table);
         assert_eq!(get("rsem.axes"), r#"["beta","seed"]"#);

@@ -7,7 +7,11 @@
 use rsem::config::{Baseline, RunConfig, Status};
 use rsem::em::{train_pack, Agent, LANES};
 
-fn last100_mean_over_seeds(cfg: &RunConfig, beta: f64, seeds: std::ops::Range<u64>) -> (f64, Vec<f64>) {
+fn last100_mean_over_seeds(
+    cfg: &RunConfig,
+    beta: f64,
+    seeds: std::ops::Range<u64>,
+) -> (f64, Vec<f64>) {
     let agents: Vec<Agent> = seeds.map(|seed| Agent { seed, beta }).collect();
     let outs = train_pack::<LANES>(cfg, &agents);
     let per: Vec<f64> = outs

@@ -169,9 +169,22 @@ fn sigmoid_stable_for_huge_arguments() {
     assert_eq!(Real::sigmoid(-1e4f32), 0.0);
     assert_eq!(Real::sigmoid(0.0f64), 0.5);
     assert_eq!(Real::sigmoid(0.0f32), 0.5);
-    // Symmetry σ(−x) = 1 − σ(x) holds exactly by construction.
+    // Symmetry σ(−x) = 1 − σ(x) up to f32 rounding of the subtraction …
     for x in [0.1f32, 1.0, 3.0, 17.0, 80.0, 1e4] {
-        assert_eq!(Real::sigmoid(-x), 1.0 - Real::sigmoid(x));
+        assert!(
+            (Real::sigmoid(-x) - (1.0 - Real::sigmoid(x))).abs() <= 6e-8,
+            "x = {x}"
+        );
+    }
+    // … but small probabilities keep their *relative* precision (σ(−x) is computed as
+    // e^{−x}/(1+e^{−x}), never as 1 − σ(x), which would round σ(−20) to 0 in f32).
+    for x in [10.0f32, 20.0, 40.0, 80.0] {
+        let exact = 1.0 / (1.0 + (x as f64).exp());
+        let got = Real::sigmoid(-x) as f64;
+        assert!(
+            ((got - exact) / exact).abs() <= 1e-6,
+            "sigmoid(-{x}) = {got}, exact {exact}"
+        );
     }
 }
 

@@ -24,7 +24,10 @@ fn schemas_match_golden_file() {
     let text = [
         describe("test_returns (paper grid)", &test_returns_schema(&paper)),
         describe("train_curves (paper grid)", &train_curves_schema(&paper)),
-        describe("test_returns (grid with baseline, hidden, normalize, lr axes)", &test_returns_schema(&wide)),
+        describe(
+            "test_returns (grid with baseline, hidden, normalize, lr axes)",
+            &test_returns_schema(&wide),
+        ),
         describe("runs", &runs_schema()),
     ]
     .join("\n");
@@ -32,6 +35,10 @@ fn schemas_match_golden_file() {
     if std::env::var_os("RSEM_BLESS").is_some() {
         std::fs::write(path, &text).unwrap();
     }
-    let golden = std::fs::read_to_string(path).expect("golden file exists (RSEM_BLESS=1 to create)");
-    assert_eq!(text, golden, "schema changed; if deliberate, rerun with RSEM_BLESS=1 and update the README");
+    let golden =
+        std::fs::read_to_string(path).expect("golden file exists (RSEM_BLESS=1 to create)");
+    assert_eq!(
+        text, golden,
+        "schema changed; if deliberate, rerun with RSEM_BLESS=1 and update the README"
+    );
 }

@@ -12,6 +12,7 @@
 //! `f32` holds exactly; values that are not exactly representable are counted
 //! in [`Dataset::inexact_values`] and reported as a warning.
 
+use std::collections::hash_map::Entry;
 use std::collections::{HashMap, HashSet};
 use std::fmt;
 use std::fs::File;
@@ -185,7 +186,9 @@ pub struct Run {
 #[derive(Debug, Clone)]
 pub struct RunMeta {
     pub run_id: u64,
-    pub axes: Vec<AxisValue>,
+    /// Axis values in [`Dataset::axes`] order; `None` if neither the runs
+    /// table nor the run's training rows give them.
+    pub axes: Option<Vec<AxisValue>>,
 }
 
 /// Everything the report needs from a dataset directory.
@@ -216,6 +219,9 @@ pub struct Dataset {
     pub inexact_values: usize,
     /// Test / train rows of diverged runs that were skipped.
     pub skipped_rows: usize,
+    /// Part files ignored because `manifest/` has no entry for them
+    /// (uncommitted or crashed writes).
+    pub orphan_parts: usize,
 }
 
 /// The `*.parquet` files of `dir`, sorted by name (empty if `dir` is absent).
@@ -229,6 +235,52 @@ fn parquet_files(dir: &Path) -> Result<Vec<PathBuf>> {
         .filter(|p| p.is_file() && p.extension().is_some_and(|e| e == "parquet"))
         .collect();
     files.sort();
+    Ok(files)
+}
+
+/// The committed part names listed in `DIR/manifest/*.json` (the sweep's
+/// commit records, each `{"part": NAME, …}`), or `None` without a
+/// `manifest/` directory (then every part file is read).
+fn committed_parts(dir: &Path) -> Result<Option<HashSet<String>>> {
+    let mdir = dir.join("manifest");
+    if !mdir.is_dir() {
+        return Ok(None);
+    }
+    let mut parts = HashSet::new();
+    for e in std::fs::read_dir(&mdir).with_context(|| format!("cannot list {}", mdir.display()))? {
+        let p = e?.path();
+        if p.extension().is_none_or(|x| x != "json") {
+            continue;
+        }
+        let text =
+            std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
+        let v: serde_json::Value = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not valid JSON", p.display()))?;
+        let part = v
+            .get("part")
+            .and_then(|x| x.as_str())
+            .ok_or_else(|| anyhow!("{}: no string field `part`", p.display()))?;
+        parts.insert(part.to_string());
+    }
+    Ok(Some(parts))
+}
+
+/// [`parquet_files`] of a table directory, keeping only committed parts
+/// (when a manifest exists); counts the others in `orphans`.
+fn part_files(
+    dir: &Path,
+    committed: &Option<HashSet<String>>,
+    orphans: &mut usize,
+) -> Result<Vec<PathBuf>> {
+    let mut files = parquet_files(dir)?;
+    if let Some(parts) = committed {
+        let before = files.len();
+        files.retain(|p| {
+            p.file_stem()
+                .is_some_and(|s| parts.contains(s.to_string_lossy().as_ref()))
+        });
+        *orphans += before - files.len();
+    }
     Ok(files)
 }
 
@@ -344,9 +396,8 @@ fn u64_values(batch: &RecordBatch, name: &str, path: &Path) -> Result<Vec<u64>> 
                     .values()
                     .iter()
                     .map(|&v| {
-                        u64::try_from(v).map_err(|_| {
-                            anyhow!("{}: negative value in `{name}`", path.display())
-                        })
+                        u64::try_from(v)
+                            .map_err(|_| anyhow!("{}: negative value in `{name}`", path.display()))
                     })
                     .collect();
             }
@@ -521,25 +572,35 @@ impl Series {
     }
 }
 
-/// Status of the runs in the runs table: run_id → (axes, diverged).
-type RunsTable = HashMap<u64, (Vec<AxisValue>, bool)>;
+/// Status of the runs in the runs table: run_id → (axes, diverged). The axes
+/// are `None` when the runs table lacks one of the axis columns.
+type RunsTable = HashMap<u64, (Option<Vec<AxisValue>>, bool)>;
 
-fn read_runs_table(dir: &Path, axes: &[String]) -> Result<(Option<RunsTable>, usize)> {
+fn read_runs_table(
+    dir: &Path,
+    axes: &[String],
+    committed: &Option<HashSet<String>>,
+    orphans: &mut usize,
+) -> Result<(Option<RunsTable>, usize)> {
     let mut files = Vec::new();
     let single = dir.join("runs.parquet");
     if single.is_file() {
         files.push(single);
     }
-    files.extend(parquet_files(&dir.join("runs"))?);
+    files.extend(part_files(&dir.join("runs"), committed, orphans)?);
     if files.is_empty() {
         return Ok((None, 0));
     }
     let mut table: RunsTable = HashMap::new();
-    let mut cols: Vec<&str> = vec!["run_id", "status"];
-    cols.extend(axes.iter().map(String::as_str));
     for path in &files {
         let opened = open(path)?;
         check_axes(&opened, axes)?;
+        let schema = opened.builder.schema().clone();
+        let all_axes = axes.iter().all(|a| schema.index_of(a).is_ok());
+        let mut cols: Vec<&str> = vec!["run_id", "status"];
+        if all_axes {
+            cols.extend(axes.iter().map(String::as_str));
+        }
         opened.read(&cols, |batch, path| {
             let ids = u64_values(batch, "run_id", path)?;
             let status = status_values(batch, path)?;
@@ -552,15 +613,16 @@ fn read_runs_table(dir: &Path, axes: &[String]) -> Result<(Option<RunsTable>, us
                         path.display()
                     ),
                 };
-                let entry = table.entry(id);
-                match entry {
-                    std::collections::hash_map::Entry::Occupied(mut e) => {
-                        // The same run in runs.parquet and a part: diverged wins.
-                        e.get_mut().1 |= diverged;
-                    }
-                    std::collections::hash_map::Entry::Vacant(e) => {
-                        e.insert((axis_values(batch, axes, row, path)?, diverged));
-                    }
+                let ax = if all_axes {
+                    Some(axis_values(batch, axes, row, path)?)
+                } else {
+                    None
+                };
+                let e = table.entry(id).or_insert((None, false));
+                // The same run in runs.parquet and a part: diverged wins.
+                e.1 |= diverged;
+                if e.0.is_none() {
+                    e.0 = ax;
                 }
             }
             Ok(())
@@ -597,8 +659,18 @@ pub fn load(dir: &Path) -> Result<Dataset> {
             dir.display()
         );
     }
-    let test_files = parquet_files(&test_dir)?;
+    let committed = committed_parts(dir)?;
+    let mut orphans = 0usize;
+    let test_files = part_files(&test_dir, &committed, &mut orphans)?;
     if test_files.is_empty() {
+        if orphans > 0 {
+            bail!(
+                "{}: no committed test_returns part yet ({orphans} part file(s) have no entry \
+                 in {})",
+                dir.display(),
+                dir.join("manifest").display()
+            );
+        }
         bail!(
             "{} is not an rsem dataset: {} contains no *.parquet files",
             dir.display(),
@@ -625,7 +697,7 @@ pub fn load(dir: &Path) -> Result<Dataset> {
     let version = first.version.clone();
     drop(first);
 
-    let (runs_table, n_runs_files) = read_runs_table(dir, &axes)?;
+    let (runs_table, n_runs_files) = read_runs_table(dir, &axes, &committed, &mut orphans)?;
     let diverged_ids: HashSet<u64> = runs_table
         .as_ref()
         .map(|t| t.iter().filter(|(_, v)| v.1).map(|(&k, _)| k).collect())
@@ -675,23 +747,20 @@ pub fn load(dir: &Path) -> Result<Dataset> {
                         let i = match series_index.get(&key) {
                             Some(&i) => i,
                             None => {
-                                if !run_axes.contains_key(&id) {
-                                    run_axes.insert(id, axis_values(batch, &axes, row, path)?);
+                                if let Entry::Vacant(e) = run_axes.entry(id) {
+                                    e.insert(axis_values(batch, &axes, row, path)?);
                                 }
-                                if !models.contains_key(&m) {
+                                if let Entry::Vacant(e) = models.entry(m) {
                                     let p = |c: &str| -> Result<f64> {
                                         Ok(f64_values(batch, c, path)?[row])
                                     };
-                                    models.insert(
-                                        m,
-                                        ModelInfo {
-                                            index: m,
-                                            length: p("model_length")?,
-                                            masspole: p("model_masspole")?,
-                                            masscart: p("model_masscart")?,
-                                            force_mag: p("model_force_mag")?,
-                                        },
-                                    );
+                                    e.insert(ModelInfo {
+                                        index: m,
+                                        length: p("model_length")?,
+                                        masspole: p("model_masspole")?,
+                                        masscart: p("model_masscart")?,
+                                        force_mag: p("model_force_mag")?,
+                                    });
                                 }
                                 series.push((key, Series::default()));
                                 series_index.insert(key, series.len() - 1);
@@ -724,13 +793,29 @@ pub fn load(dir: &Path) -> Result<Dataset> {
     }
 
     // ---- train curves ----
-    let train_files = parquet_files(&dir.join("train_curves"))?;
+    // Diverged runs whose axes the runs table does not give: take them from
+    // their training rows.
+    let mut need_axes: HashSet<u64> = runs_table
+        .as_ref()
+        .map(|t| {
+            t.iter()
+                .filter(|(_, v)| v.1 && v.0.is_none())
+                .map(|(&k, _)| k)
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut found_axes: HashMap<u64, Vec<AxisValue>> = HashMap::new();
+    let train_files = part_files(&dir.join("train_curves"), &committed, &mut orphans)?;
     let mut train: HashMap<u64, Series> = HashMap::new();
     let mut min_train_ep = usize::MAX;
+    let mut train_cols: Vec<&str> = vec!["run_id", "episode", "return"];
+    if !need_axes.is_empty() {
+        train_cols.extend(axes.iter().map(String::as_str));
+    }
     for path in &train_files {
         let opened = open(path)?;
         check_axes(&opened, &axes)?;
-        opened.read(&["run_id", "episode", "return"], |batch, path| {
+        opened.read(&train_cols, |batch, path| {
             let ids = u64_values(batch, "run_id", path)?;
             let ep = u64_values(batch, "episode", path)?;
             let ret = f64_values(batch, "return", path)?;
@@ -740,9 +825,12 @@ pub fn load(dir: &Path) -> Result<Dataset> {
                 let id = ids[row];
                 if diverged_ids.contains(&id) {
                     skipped_rows += 1;
+                    if need_axes.remove(&id) {
+                        found_axes.insert(id, axis_values(batch, &axes, row, path)?);
+                    }
                     continue;
                 }
-                if last != Some(id) || cur.is_none() {
+                if last != Some(id) {
                     last = Some(id);
                     cur = Some(train.entry(id).or_default());
                 }
@@ -800,7 +888,7 @@ pub fn load(dir: &Path) -> Result<Dataset> {
             if div {
                 diverged.push(RunMeta {
                     run_id: id,
-                    axes: ax,
+                    axes: ax.or_else(|| found_axes.remove(&id)),
                 });
             } else if !have.contains(&id) {
                 missing.push(RunMeta {
@@ -829,5 +917,63 @@ pub fn load(dir: &Path) -> Result<Dataset> {
         n_files: (test_files.len(), train_files.len(), n_runs_files),
         inexact_values: inexact,
         skipped_rows,
+        orphan_parts: orphans,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn axis_values_order_and_print() {
+        let mut v = [
+            AxisValue::Float(0.01),
+            AxisValue::Float(-0.01),
+            AxisValue::Float(0.0),
+        ];
+        v.sort();
+        let s: Vec<String> = v.iter().map(|x| x.to_string()).collect();
+        assert_eq!(s, ["-0.01", "0", "0.01"]);
+        // −0 equals 0 (hash and order), prints as 0.
+        assert_eq!(AxisValue::Float(-0.0), AxisValue::Float(0.0));
+        assert_eq!(AxisValue::Float(-0.0).to_string(), "0");
+        let mut set = HashSet::new();
+        set.insert(AxisValue::Float(-0.0));
+        assert!(set.contains(&AxisValue::Float(0.0)));
+        assert_eq!(AxisValue::UInt(3).to_string(), "3");
+        assert_eq!(AxisValue::Bool(true).to_string(), "true");
+        assert_eq!(
+            AxisValue::Str("none".into()).to_json(),
+            serde_json::json!("none")
+        );
+        assert_eq!(AxisValue::Float(0.5).as_f64(), Some(0.5));
+        assert_eq!(AxisValue::Str("x".into()).as_f64(), None);
+    }
+
+    #[test]
+    fn series_checks_density() {
+        let mut inexact = 0;
+        let mut s = Series::default();
+        s.set(1, 5.0, &mut inexact);
+        s.set(2, 6.0, &mut inexact);
+        assert_eq!(s.finish(1, || "x".into()).unwrap(), vec![5.0, 6.0]);
+        let mut s = Series::default();
+        s.set(0, 1.0, &mut inexact);
+        s.set(2, 1.0, &mut inexact);
+        let e = s.finish(0, || "run 7".into()).unwrap_err().to_string();
+        assert!(e.contains("run 7") && e.contains("index 1"), "{e}");
+        let mut s = Series::default();
+        s.set(0, 1.0, &mut inexact);
+        s.set(0, 2.0, &mut inexact);
+        assert!(s
+            .finish(0, || "d".into())
+            .unwrap_err()
+            .to_string()
+            .contains("duplicate"));
+        assert_eq!(inexact, 0);
+        let mut s = Series::default();
+        s.set(0, 0.1, &mut inexact);
+        assert_eq!(inexact, 1);
+    }
 }

@@ -269,6 +269,21 @@ pub fn run_report(opts: &ReportOptions) -> Result<ReportSummary> {
                 .join(", ")
         ));
     }
+    if ds.orphan_parts > 0 {
+        warnings.push(format!(
+            "{} part file(s) without an entry in {} were ignored (uncommitted or \
+             interrupted writes)",
+            ds.orphan_parts,
+            ds.dir.join("manifest").display()
+        ));
+    }
+    let unplaced = ds.diverged.iter().filter(|d| d.axes.is_none()).count();
+    if unplaced > 0 {
+        warnings.push(format!(
+            "{unplaced} diverged run(s) have no axis values in the runs table or train \
+             curves: counted in the total only, not per group"
+        ));
+    }
     if ds.inexact_values > 0 {
         warnings.push(format!(
             "{} return value(s) are not exactly representable as f32 and were rounded \
@@ -323,7 +338,14 @@ pub fn run_report(opts: &ReportOptions) -> Result<ReportSummary> {
     );
     write(&summary.summary_json, &json)?;
 
-    let figs = render::figures(&ds, &grouping, &groups, &summary.rows, opts, &summary.out_dir)?;
+    let figs = render::figures(
+        &ds,
+        &grouping,
+        &groups,
+        &summary.rows,
+        opts,
+        &summary.out_dir,
+    )?;
     summary.figures = figs.iter().map(|f| f.png.clone()).collect();
     let md = render::report_md(opts, &ds, &grouping, &summary, &tables, &figs);
     write(&summary.report_md, &md)?;

@@ -272,6 +272,21 @@ fn band_runs(b: &Band) -> Vec<Vec<(f64, f64, f64, f64)>> {
     runs
 }
 
+/// Largest even caption font size (at most 24, at least 12) at which
+/// `title` fits the width of `root` with some margin, so long titles (e.g.
+/// with facet descriptions) shrink instead of being clipped.
+fn caption_size<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str) -> u32 {
+    let avail = root.dim_in_pixel().0.saturating_sub(40);
+    let mut size = 24;
+    while size > 12 {
+        match root.estimate_text_size(title, &(FONT, size).into_text_style(root)) {
+            Ok((w, _)) if w > avail => size -= 2,
+            _ => break,
+        }
+    }
+    size
+}
+
 type Chart2d<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// Build a linear-axes chart with the common look.
@@ -284,7 +299,7 @@ fn linear_chart<'a, DB: DrawingBackend>(
     yr: (f64, f64),
 ) -> Result<Chart2d<'a, DB>> {
     let mut chart = ChartBuilder::on(root)
-        .caption(title, (FONT, 24))
+        .caption(title, (FONT, caption_size(root, title)))
         .margin(14)
         .margin_right(34)
         .x_label_area_size(52)
@@ -510,7 +525,7 @@ impl Figure for LowerTailFig<'_> {
         };
 
         let mut chart = ChartBuilder::on(root)
-            .caption(self.title, (FONT, 24))
+            .caption(self.title, (FONT, caption_size(root, self.title)))
             .margin(14)
             .margin_right(34)
             .x_label_area_size(52)

@@ -283,7 +283,9 @@ pub fn build_groups(ds: &Dataset, g: &Grouping, opts: &ReportOptions) -> Vec<Gro
     };
     let mut diverged: HashMap<Vec<AxisValue>, usize> = HashMap::new();
     for d in &ds.diverged {
-        *diverged.entry(key_axes(&d.axes)).or_default() += 1;
+        if let Some(ax) = &d.axes {
+            *diverged.entry(key_axes(ax)).or_default() += 1;
+        }
     }
     for k in diverged.keys() {
         for &m in &model_keys {
@@ -366,7 +368,8 @@ pub enum Paired {
     /// Δ = stat(β) − stat(β = 0) on common seeds, and P(q_β > q_0).
     Diff {
         n_pairs: usize,
-        diff: [Ci; N_STATS],
+        /// Per statistic, in [`STATS`] order (boxed to keep the enum small).
+        diff: Box<[Ci; N_STATS]>,
         p_improve: Ci,
     },
 }
@@ -378,8 +381,11 @@ fn is_beta_zero(v: &AxisValue) -> bool {
 /// Aggregate the groups: across-seed means with bootstrap CIs and paired
 /// comparisons with β = 0.
 pub fn aggregate(groups: &[Group], g: &Grouping, opts: &ReportOptions) -> Vec<GroupRow> {
-    let index: HashMap<&GroupKey, usize> =
-        groups.iter().enumerate().map(|(i, x)| (&x.key, i)).collect();
+    let index: HashMap<&GroupKey, usize> = groups
+        .iter()
+        .enumerate()
+        .map(|(i, x)| (&x.key, i))
+        .collect();
     let any_zero = g
         .beta_pos
         .is_some_and(|p| groups.iter().any(|x| is_beta_zero(&x.key.axes[p])));
@@ -412,12 +418,7 @@ pub fn aggregate(groups: &[Group], g: &Grouping, opts: &ReportOptions) -> Vec<Gr
                 model: grp.model,
                 n_seeds: grp.members.len(),
                 n_diverged: grp.n_diverged,
-                n_test_episodes: grp
-                    .members
-                    .iter()
-                    .map(|m| m.n)
-                    .min()
-                    .unwrap_or(0),
+                n_test_episodes: grp.members.iter().map(|m| m.n).min().unwrap_or(0),
                 stats: stats_ci,
                 paired,
             }
@@ -447,7 +448,7 @@ fn pair(grp: &Group, reference: &Group, opts: &ReportOptions) -> Paired {
         return Paired::Unmatched;
     }
     let seed = derive_seed(opts.bootstrap_seed, &format!("{} | paired", grp.label));
-    let diff = std::array::from_fn(|s| {
+    let diff: [Ci; N_STATS] = std::array::from_fn(|s| {
         let a: Vec<f64> = pairs.iter().map(|p| p.0.stats[s]).collect();
         let b: Vec<f64> = pairs.iter().map(|p| p.1.stats[s]).collect();
         stats::paired_diff_ci(&a, &b, opts.bootstrap_reps, LEVEL, seed)
@@ -456,7 +457,7 @@ fn pair(grp: &Group, reference: &Group, opts: &ReportOptions) -> Paired {
     let b: Vec<f64> = pairs.iter().map(|p| p.1.stats[QUANTILE]).collect();
     Paired::Diff {
         n_pairs: pairs.len(),
-        diff,
+        diff: Box::new(diff),
         p_improve: stats::prob_improvement_ci(&a, &b, opts.bootstrap_reps, LEVEL, seed),
     }
 }
@@ -685,7 +686,7 @@ fn summary_cells(r: &GroupRow, g: &Grouping, paired: bool) -> Vec<Cell> {
                 p_improve,
             } => {
                 c.push(Cell::Int(*n_pairs));
-                for ci in diff {
+                for ci in diff.iter() {
                     c.extend([Cell::Num(ci.point), Cell::Num(ci.lo), Cell::Num(ci.hi)]);
                 }
                 c.extend([
@@ -797,6 +798,9 @@ mod tests {
         assert_eq!(v[6], 0.45);
         assert_eq!(moving.len(), 16);
         assert_eq!(moving[0], 1.0); // window of 5: floor(0.25)+1 = minimum
-        assert_eq!(v[7], stats::mean(&(1..=16).map(f64::from).collect::<Vec<_>>()));
+        assert_eq!(
+            v[7],
+            stats::mean(&(1..=16).map(f64::from).collect::<Vec<_>>())
+        );
     }
 }

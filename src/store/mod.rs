@@ -25,8 +25,8 @@ use arrow_array::RecordBatch;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
-use parquet::file::properties::WriterProperties;
 use parquet::file::metadata::KeyValue;
+use parquet::file::properties::WriterProperties;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs::{self, File};
@@ -140,7 +140,12 @@ impl Dataset {
             .truncate(false)
             .write(true)
             .open(&p)
-            .with_context(|| format!("cannot open lock file {} (is the directory writable?)", p.display()))?;
+            .with_context(|| {
+                format!(
+                    "cannot open lock file {} (is the directory writable?)",
+                    p.display()
+                )
+            })?;
         f.lock()
             .with_context(|| format!("cannot lock {}", p.display()))?;
         Ok(Lock(f))
@@ -187,7 +192,8 @@ impl Dataset {
                 let p = e?.path();
                 let stem = p.file_stem().map(|s| s.to_string_lossy().to_string());
                 if stem.is_some_and(|s| !parts.contains(&s)) {
-                    fs::remove_file(&p).with_context(|| format!("cannot remove orphan {}", p.display()))?;
+                    fs::remove_file(&p)
+                        .with_context(|| format!("cannot remove orphan {}", p.display()))?;
                 }
             }
         }
@@ -212,7 +218,9 @@ impl Dataset {
     fn props(&self, table: &str) -> WriterProperties {
         let axes = serde_json::to_string(&self.grid.axis_names()).expect("serialises");
         WriterProperties::builder()
-            .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).expect("valid level")))
+            .set_compression(Compression::ZSTD(
+                ZstdLevel::try_new(3).expect("valid level"),
+            ))
             .set_key_value_metadata(Some(vec![
                 KeyValue::new("rsem.version".into(), env!("CARGO_PKG_VERSION").to_string()),
                 KeyValue::new("rsem.table".into(), table.to_string()),
@@ -262,8 +270,14 @@ impl Dataset {
         let part = format!("part-{first:08}-{:08x}", nonce as u32);
         let tmp = self.dir.join(".tmp");
         let batches = [
-            ("test_returns", schema::test_returns_batch(&self.grid, &fresh)),
-            ("train_curves", schema::train_curves_batch(&self.grid, &fresh)),
+            (
+                "test_returns",
+                schema::test_returns_batch(&self.grid, &fresh),
+            ),
+            (
+                "train_curves",
+                schema::train_curves_batch(&self.grid, &fresh),
+            ),
             ("runs", schema::runs_batch(&fresh)),
         ];
         for (table, b) in &batches {
@@ -282,7 +296,11 @@ impl Dataset {
             rsem_version: env!("CARGO_PKG_VERSION").to_string(),
         };
         let json = serde_json::to_vec_pretty(&entry).expect("serialises");
-        write_atomic(&tmp, &self.dir.join("manifest").join(format!("{part}.json")), &json)?;
+        write_atomic(
+            &tmp,
+            &self.dir.join("manifest").join(format!("{part}.json")),
+            &json,
+        )?;
         fsync_dir(&self.dir.join("manifest"))?;
         Ok(fresh.len())
     }
@@ -327,7 +345,8 @@ pub fn read_manifest(dir: &Path) -> Result<Vec<ManifestEntry>> {
         .collect();
     paths.sort();
     for p in paths {
-        let text = fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
+        let text =
+            fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
         let e: ManifestEntry = serde_json::from_str(&text)
             .with_context(|| format!("corrupt manifest entry {}", p.display()))?;
         out.push(e);

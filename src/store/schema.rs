@@ -6,7 +6,9 @@
 
 use crate::grid::{Grid, Kind, Value};
 use crate::record::RunRecord;
-use arrow_array::builder::{BooleanBuilder, Float64Builder, StringBuilder, UInt32Builder, UInt64Builder};
+use arrow_array::builder::{
+    BooleanBuilder, Float64Builder, StringBuilder, UInt32Builder, UInt64Builder,
+};
 use arrow_array::{ArrayRef, RecordBatch};
 use arrow_schema::{DataType, Field, Schema, SchemaRef};
 use std::sync::Arc;
@@ -169,7 +171,11 @@ impl AxisCols {
 pub fn test_returns_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
     let mut run_id = UInt64Builder::new();
     let mut axes = AxisCols::new(grid);
-    let (mut model, mut ep, mut len) = (UInt32Builder::new(), UInt32Builder::new(), UInt32Builder::new());
+    let (mut model, mut ep, mut len) = (
+        UInt32Builder::new(),
+        UInt32Builder::new(),
+        UInt32Builder::new(),
+    );
     let mut ml = Float64Builder::new();
     let mut mp = Float64Builder::new();
     let mut mc = Float64Builder::new();
@@ -244,19 +250,29 @@ fn enum_name<T: serde::Serialize>(v: &T) -> String {
 /// Rows of `runs` for these records.
 pub fn runs_batch(recs: &[RunRecord]) -> RecordBatch {
     let u64s = |f: &dyn Fn(&RunRecord) -> u64| -> ArrayRef {
-        Arc::new(arrow_array::UInt64Array::from_iter_values(recs.iter().map(f)))
+        Arc::new(arrow_array::UInt64Array::from_iter_values(
+            recs.iter().map(f),
+        ))
     };
     let u32s = |f: &dyn Fn(&RunRecord) -> u32| -> ArrayRef {
-        Arc::new(arrow_array::UInt32Array::from_iter_values(recs.iter().map(f)))
+        Arc::new(arrow_array::UInt32Array::from_iter_values(
+            recs.iter().map(f),
+        ))
     };
     let f64s = |f: &dyn Fn(&RunRecord) -> f64| -> ArrayRef {
-        Arc::new(arrow_array::Float64Array::from_iter_values(recs.iter().map(f)))
+        Arc::new(arrow_array::Float64Array::from_iter_values(
+            recs.iter().map(f),
+        ))
     };
     let strs = |f: &dyn Fn(&RunRecord) -> String| -> ArrayRef {
-        Arc::new(arrow_array::StringArray::from_iter_values(recs.iter().map(f)))
+        Arc::new(arrow_array::StringArray::from_iter_values(
+            recs.iter().map(f),
+        ))
     };
     let bools = |f: &dyn Fn(&RunRecord) -> bool| -> ArrayRef {
-        Arc::new(arrow_array::BooleanArray::from(recs.iter().map(f).collect::<Vec<_>>()))
+        Arc::new(arrow_array::BooleanArray::from(
+            recs.iter().map(f).collect::<Vec<_>>(),
+        ))
     };
     let cols: Vec<ArrayRef> = vec![
         u64s(&|r| r.run_id),

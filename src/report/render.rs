@@ -1,0 +1,882 @@
+//! Figures and `report.md`.
+//!
+//! Figures (each as PNG and SVG, drawn with [`super::plot`]):
+//!
+//! 1. `fig-quantile` — replica of the paper's Fig. 2: the moving-window
+//!    σ-quantile of the test returns against the test-run index (x = index of
+//!    the last test episode in the window, 1-based), one series per β: the
+//!    **median across seeds** (thick) with a **95 % percentile-bootstrap band
+//!    of that median** (seeds resampled), and the curve of the run with the
+//!    smallest seed drawn thin. When runs have different numbers of test
+//!    episodes the curves are cut to the shortest.
+//! 2. `fig-tail` — ECDF `P̂(R ≤ x)` of the test returns pooled over the seeds
+//!    of a group, for the returns below the pooled median, log y.
+//! 3. `fig-training` — training return per episode: each run's curve is first
+//!    smoothed with a trailing moving average over [`TRAIN_SMOOTH`] episodes
+//!    (full windows only; x = last episode of the window, so the curve starts
+//!    at episode 20), then the mean across seeds is drawn with a 95 %
+//!    percentile-bootstrap band (seeds resampled). Both are evaluated on
+//!    every `ceil(n/250)`-th smoothed episode (at most [`TRAIN_POINTS`]) plus
+//!    the last one, to bound the bootstrap cost.
+//! 4. `fig-vs-model` (only with several test models) — mean σ-quantile across
+//!    seeds with its bootstrap CI (the `quantile` column of the summary)
+//!    against the test model's pole half-length (or the one physics parameter
+//!    that varies; the model index if several vary), one series per β.
+//!
+//! Series are the β values in ascending order (colours: [`super::plot`]'s
+//! palette by position); without β among the grouping axes every group is a
+//! series. One figure is drawn per combination of the other grouping axes
+//! (and per test model for figures 1–2), with the combination as a file-name
+//! suffix, e.g. `fig-quantile_baseline-none_model-1.png`.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+use rand_core::Rng;
+use rayon::prelude::*;
+
+use super::load::{AxisValue, Dataset, ModelInfo, MODEL_PARAMS};
+use super::plot::{self, Band, ParamSeries};
+use super::stats;
+use super::table::{self, derive_seed, Group, GroupRow, Grouping, LEVEL};
+use super::{ReportOptions, ReportSummary};
+
+/// Moving-average length (episodes) used to smooth training curves.
+pub const TRAIN_SMOOTH: usize = 20;
+/// Maximum number of evenly spaced episodes at which the training band is
+/// evaluated (plus the last episode).
+pub const TRAIN_POINTS: usize = 250;
+
+/// A figure written by [`figures`].
+#[derive(Debug, Clone)]
+pub struct FigureFile {
+    /// `fig-quantile`, `fig-tail`, `fig-training` or `fig-vs-model`.
+    pub kind: &'static str,
+    /// Facet description (empty without facets), e.g. `baseline = none`.
+    pub facet: String,
+    pub png: PathBuf,
+    pub svg: PathBuf,
+}
+
+/// A facet: values of the non-β grouping axes, and the model if faceted by
+/// it.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+struct Facet {
+    axes: Vec<(String, AxisValue)>,
+    model: Option<u32>,
+}
+
+fn sanitize(s: &str) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '.' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+impl Facet {
+    fn suffix(&self) -> String {
+        let mut s = String::new();
+        for (a, v) in &self.axes {
+            let _ = write!(s, "_{}-{}", sanitize(a), sanitize(&v.to_string()));
+        }
+        if let Some(m) = self.model {
+            let _ = write!(s, "_model-{m}");
+        }
+        s
+    }
+
+    /// Compact form for figure titles: `baseline = none, model 1 (L = 1)`.
+    fn short(&self, models: &[ModelInfo]) -> String {
+        let mut parts: Vec<String> = self
+            .axes
+            .iter()
+            .map(|(a, v)| format!("{a} = {v}"))
+            .collect();
+        if let Some(m) = self.model {
+            match models.iter().find(|x| x.index == m) {
+                Some(info) => {
+                    parts.push(format!("model {m} (L = {})", table::fmt_plain(info.length)))
+                }
+                None => parts.push(format!("model {m}")),
+            }
+        }
+        parts.join(", ")
+    }
+
+    fn describe(&self, models: &[ModelInfo]) -> String {
+        let mut parts: Vec<String> = self
+            .axes
+            .iter()
+            .map(|(a, v)| format!("{a} = {v}"))
+            .collect();
+        if let Some(m) = self.model {
+            match models.iter().find(|x| x.index == m) {
+                Some(info) => parts.push(format!(
+                    "model {m} (pole half-length {})",
+                    table::fmt_plain(info.length)
+                )),
+                None => parts.push(format!("model {m}")),
+            }
+        }
+        parts.join(", ")
+    }
+}
+
+fn facet_of(g: &Grouping, axes: &[AxisValue], model: Option<u32>) -> Facet {
+    Facet {
+        axes: g
+            .axes
+            .iter()
+            .zip(axes)
+            .enumerate()
+            .filter(|(i, _)| g.beta_pos.is_some_and(|p| p != *i))
+            .map(|(_, (a, v))| (a.clone(), v.clone()))
+            .collect(),
+        model,
+    }
+}
+
+/// Format a β value with a typographic minus: `β = −0.01`.
+fn beta_label(v: &AxisValue) -> String {
+    format!("β = {}", v.to_string().replace('-', "−"))
+}
+
+/// Series label and sort key of a group within its facet.
+fn series_of(g: &Grouping, axes: &[AxisValue], label: &str) -> (AxisValue, String) {
+    match g.beta_pos {
+        Some(p) => (axes[p].clone(), beta_label(&axes[p])),
+        None => (AxisValue::Str(label.to_string()), label.to_string()),
+    }
+}
+
+/// Uniform index in `0..n` (multiply-shift, as in [`stats`]).
+fn uniform_index(rng: &mut impl Rng, n: usize) -> usize {
+    ((u128::from(rng.next_u64()) * n as u128) >> 64) as usize
+}
+
+/// Pointwise median across curves with a percentile-bootstrap CI of the
+/// median (seeds resampled).
+///
+/// Uses that the median of a resample depends only on the *ranks* drawn:
+/// resampling seed indices uniformly and mapping them through the values'
+/// sort order gives uniform ranks, so one set of `reps` rank draws serves
+/// every x (the marginal bootstrap distribution at each x is exact).
+/// Returns `(median, lo, hi)`; curves are cut to the shortest.
+pub fn median_band(curves: &[&[f64]], reps: usize, seed: u64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let n = curves.len();
+    let len = curves.iter().map(|c| c.len()).min().unwrap_or(0);
+    if n == 0 || len == 0 {
+        return (Vec::new(), Vec::new(), Vec::new());
+    }
+    let mut rng = stats::bootstrap_rng(seed);
+    let mut draw = vec![0usize; n];
+    let ranks: Vec<(usize, usize)> = (0..reps)
+        .map(|_| {
+            for d in draw.iter_mut() {
+                *d = uniform_index(&mut rng, n);
+            }
+            draw.sort_unstable();
+            (draw[(n - 1) / 2], draw[n / 2])
+        })
+        .collect();
+    let lo_q = (1.0 - LEVEL) / 2.0;
+    let hi_q = (1.0 + LEVEL) / 2.0;
+    let cols: Vec<(f64, f64, f64)> = (0..len)
+        .into_par_iter()
+        .map(|x| {
+            let mut col: Vec<f64> = curves.iter().map(|c| c[x]).collect();
+            if col.iter().any(|v| v.is_nan()) {
+                return (f64::NAN, f64::NAN, f64::NAN);
+            }
+            col.sort_unstable_by(f64::total_cmp);
+            let med = stats::median(&col);
+            if ranks.is_empty() {
+                return (med, f64::NAN, f64::NAN);
+            }
+            let dist: Vec<f64> = ranks
+                .iter()
+                .map(|&(i, j)| 0.5 * (col[i] + col[j]))
+                .collect();
+            (
+                med,
+                stats::quantile_linear(&dist, lo_q),
+                stats::quantile_linear(&dist, hi_q),
+            )
+        })
+        .collect();
+    (
+        cols.iter().map(|c| c.0).collect(),
+        cols.iter().map(|c| c.1).collect(),
+        cols.iter().map(|c| c.2).collect(),
+    )
+}
+
+/// Trailing moving average over full windows of `w` values: element `i` is
+/// the mean of `xs[i ..= i + w − 1]` (so `n − w + 1` values; `w` is cut to
+/// `n` for short inputs).
+pub fn trailing_mean(xs: &[f32], w: usize) -> Vec<f64> {
+    let w = w.min(xs.len()).max(1);
+    if xs.is_empty() {
+        return Vec::new();
+    }
+    let mut out = Vec::with_capacity(xs.len() + 1 - w);
+    let mut sum: f64 = xs[..w].iter().map(|&v| f64::from(v)).sum();
+    out.push(sum / w as f64);
+    for i in w..xs.len() {
+        sum += f64::from(xs[i]) - f64::from(xs[i - w]);
+        out.push(sum / w as f64);
+    }
+    out
+}
+
+/// Indices `0, s, 2s, …` and the last one, with `s = ceil(n / max_points)`.
+fn decimated(n: usize, max_points: usize) -> Vec<usize> {
+    if n == 0 {
+        return Vec::new();
+    }
+    let step = n.div_ceil(max_points).max(1);
+    let mut idx: Vec<usize> = (0..n).step_by(step).collect();
+    if *idx.last().unwrap() != n - 1 {
+        idx.push(n - 1);
+    }
+    idx
+}
+
+/// Across-seed mean band of smoothed training curves; `x0` is the episode
+/// number (1-based) of the first smoothed value.
+///
+/// Percentile bootstrap of the mean with the seed as unit: each replicate
+/// draws one resample of seeds (as counts) that is applied to every episode
+/// at once, so the cost is one dot product per (replicate, episode) instead
+/// of one random draw per value.
+fn training_band(
+    curves: &[Vec<f64>],
+    x0: usize,
+    reps: usize,
+    seed: u64,
+) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let n = curves.len();
+    let len = curves.iter().map(|c| c.len()).min().unwrap_or(0);
+    let idx = decimated(len, TRAIN_POINTS);
+    let x: Vec<f64> = idx.iter().map(|&i| (i + x0) as f64).collect();
+    if n == 0 {
+        return (x, vec![Vec::new(), Vec::new(), Vec::new()]);
+    }
+    let mut rng = stats::bootstrap_rng(seed);
+    let mut counts = vec![0u32; reps * n];
+    for rep in counts.chunks_mut(n) {
+        for _ in 0..n {
+            rep[uniform_index(&mut rng, n)] += 1;
+        }
+    }
+    let (lo_q, hi_q) = ((1.0 - LEVEL) / 2.0, (1.0 + LEVEL) / 2.0);
+    let cols: Vec<(f64, f64, f64)> = idx
+        .par_iter()
+        .map(|&i| {
+            let v: Vec<f64> = curves.iter().map(|c| c[i]).collect();
+            let point = stats::mean(&v);
+            if reps == 0 {
+                return (point, f64::NAN, f64::NAN);
+            }
+            let dist: Vec<f64> = counts
+                .chunks(n)
+                .map(|c| {
+                    c.iter()
+                        .zip(&v)
+                        .map(|(&k, &x)| f64::from(k) * x)
+                        .sum::<f64>()
+                        / n as f64
+                })
+                .collect();
+            (
+                point,
+                stats::quantile_linear(&dist, lo_q),
+                stats::quantile_linear(&dist, hi_q),
+            )
+        })
+        .collect();
+    (
+        x,
+        vec![
+            cols.iter().map(|c| c.0).collect(),
+            cols.iter().map(|c| c.1).collect(),
+            cols.iter().map(|c| c.2).collect(),
+        ],
+    )
+}
+
+/// The physics parameter that varies across models: `(column, label)` and
+/// the value getter; `None` → use the model index.
+fn varying_param(models: &[ModelInfo]) -> Option<usize> {
+    let varying: Vec<usize> = (0..4)
+        .filter(|&p| {
+            let first = models[0].params()[p];
+            models.iter().any(|m| m.params()[p] != first)
+        })
+        .collect();
+    match varying.as_slice() {
+        [p] => Some(*p),
+        _ => None,
+    }
+}
+
+fn param_label(p: Option<usize>) -> String {
+    match p {
+        Some(0) => "pole half-length (model_length)".into(),
+        Some(i) => format!("model_{}", MODEL_PARAMS[i]),
+        None => "test model index".into(),
+    }
+}
+
+/// Append ` — facet` to a title.
+fn titled(base: &str, facet: &str) -> String {
+    if facet.is_empty() {
+        base.to_string()
+    } else {
+        format!("{base} — {facet}")
+    }
+}
+
+/// Draw all figures into `out_dir`.
+pub fn figures(
+    ds: &Dataset,
+    g: &Grouping,
+    groups: &[Group],
+    rows: &[GroupRow],
+    opts: &ReportOptions,
+    out_dir: &Path,
+) -> Result<Vec<FigureFile>> {
+    plot::ensure_font()?;
+    let mut out = Vec::new();
+    // The stem may contain dots (e.g. `_alpha-0.01`): append the extension
+    // to the stem text, as plot.rs does, instead of `with_extension`.
+    let mut push = |kind: &'static str, facet: &Facet, models: &[ModelInfo]| -> (PathBuf, String) {
+        let name = format!("{kind}{}", facet.suffix());
+        let desc = facet.describe(models);
+        out.push(FigureFile {
+            kind,
+            facet: desc.clone(),
+            png: out_dir.join(format!("{name}.png")),
+            svg: out_dir.join(format!("{name}.svg")),
+        });
+        (out_dir.join(name), facet.short(models))
+    };
+
+    // Facets for per-model figures (1, 2) and model-free ones (3, 4).
+    let mut by_facet: BTreeMap<Facet, Vec<&Group>> = BTreeMap::new();
+    let mut by_facet_nomodel: BTreeMap<Facet, BTreeMap<Vec<AxisValue>, Vec<&Group>>> =
+        BTreeMap::new();
+    for grp in groups {
+        by_facet
+            .entry(facet_of(g, &grp.key.axes, grp.key.model))
+            .or_default()
+            .push(grp);
+        by_facet_nomodel
+            .entry(facet_of(g, &grp.key.axes, None))
+            .or_default()
+            .entry(grp.key.axes.clone())
+            .or_default()
+            .push(grp);
+    }
+    let sorted_series = |gs: &[&Group]| -> Vec<usize> {
+        let mut idx: Vec<usize> = (0..gs.len()).collect();
+        idx.sort_by(|&a, &b| {
+            series_of(g, &gs[a].key.axes, &gs[a].label)
+                .0
+                .cmp(&series_of(g, &gs[b].key.axes, &gs[b].label).0)
+        });
+        idx
+    };
+    let s = opts.sigma;
+
+    // 1. Moving quantile.
+    for (facet, gs) in &by_facet {
+        let mut bands = Vec::new();
+        let mut one_seed = Vec::new();
+        for i in sorted_series(gs) {
+            let grp = gs[i];
+            let label = series_of(g, &grp.key.axes, &grp.label).1;
+            let curves: Vec<&[f64]> = grp.members.iter().map(|m| m.moving.as_slice()).collect();
+            let seed = derive_seed(
+                opts.bootstrap_seed,
+                &format!("{} | fig-quantile", grp.label),
+            );
+            let (median, lo, hi) = median_band(&curves, opts.bootstrap_reps, seed);
+            let x: Vec<f64> = (0..median.len())
+                .map(|k| (k + opts.window) as f64)
+                .collect();
+            if let Some(m) = grp.members.iter().min_by(|a, b| {
+                a.seed
+                    .cmp(&b.seed)
+                    .then(ds.runs[a.run].run_id.cmp(&ds.runs[b.run].run_id))
+            }) {
+                let mut c = m.moving.clone();
+                c.truncate(median.len());
+                one_seed.push((label.clone(), c));
+            }
+            bands.push(Band {
+                label,
+                x,
+                median,
+                lo,
+                hi,
+            });
+        }
+        let (stem, desc) = push("fig-quantile", facet, &ds.models);
+        plot::fig_moving_quantile(
+            &stem,
+            &bands,
+            &one_seed,
+            &titled(
+                &format!(
+                    "Moving {s}-quantile of test returns (window {})",
+                    opts.window
+                ),
+                &desc,
+            ),
+            &format!("{s}-quantile of return"),
+        )?;
+    }
+
+    // 2. Lower tail.
+    for (facet, gs) in &by_facet {
+        let mut ecdfs = Vec::new();
+        for i in sorted_series(gs) {
+            let grp = gs[i];
+            let label = series_of(g, &grp.key.axes, &grp.label).1;
+            let pooled: Vec<f64> = grp
+                .members
+                .iter()
+                .flat_map(|m| ds.runs[m.run].test[m.test].1.iter().map(|&v| f64::from(v)))
+                .collect();
+            let med = stats::median(&pooled);
+            let pts: Vec<(f64, f64)> = stats::ecdf(&pooled)
+                .into_iter()
+                .filter(|p| p.0 < med)
+                .collect();
+            ecdfs.push((label, pts));
+        }
+        let (stem, desc) = push("fig-tail", facet, &ds.models);
+        plot::fig_lower_tail(
+            &stem,
+            &ecdfs,
+            &titled(
+                "Lower tail of pooled test returns (below the median)",
+                &desc,
+            ),
+            "return",
+            "P(R ≤ x)",
+        )?;
+    }
+
+    // 3. Training curves.
+    if ds.has_train_curves {
+        for (facet, keyed) in &by_facet_nomodel {
+            let mut entries: Vec<(AxisValue, String, &Vec<&Group>)> = keyed
+                .values()
+                .map(|gs| {
+                    let (k, l) = series_of(g, &gs[0].key.axes, &gs[0].label);
+                    (k, l, gs)
+                })
+                .collect();
+            entries.sort_by(|a, b| a.0.cmp(&b.0));
+            let mut bands = Vec::new();
+            for (_, label, gs) in entries {
+                let mut runs: Vec<usize> = gs
+                    .iter()
+                    .flat_map(|grp| grp.members.iter().map(|m| m.run))
+                    .collect();
+                runs.sort_unstable();
+                runs.dedup();
+                let raw: Vec<&Vec<f32>> = runs
+                    .iter()
+                    .map(|&r| &ds.runs[r].train)
+                    .filter(|t| !t.is_empty())
+                    .collect();
+                let shortest = raw.iter().map(|t| t.len()).min().unwrap_or(0);
+                let w = TRAIN_SMOOTH.min(shortest).max(1);
+                let curves: Vec<Vec<f64>> = raw.iter().map(|t| trailing_mean(t, w)).collect();
+                let tag = format!("{} | fig-training", keyed_label(g, &gs[0].key.axes));
+                let seed = derive_seed(opts.bootstrap_seed, &tag);
+                let (x, mut c) = training_band(&curves, w, opts.bootstrap_reps, seed);
+                let hi = c.pop().unwrap();
+                let lo = c.pop().unwrap();
+                let median = c.pop().unwrap();
+                bands.push(Band {
+                    label,
+                    x,
+                    median,
+                    lo,
+                    hi,
+                });
+            }
+            let (stem, desc) = push("fig-training", facet, &ds.models);
+            plot::fig_training(
+                &stem,
+                &bands,
+                &titled(
+                    &format!("Training return (moving average of {TRAIN_SMOOTH} episodes)"),
+                    &desc,
+                ),
+                "training episode",
+                "return (mean over seeds, 95% CI)",
+            )?;
+        }
+    }
+
+    // 4. Tail quantile vs test model.
+    if g.by_model && ds.models.len() > 1 {
+        let param = varying_param(&ds.models);
+        let mut facets: BTreeMap<Facet, BTreeMap<AxisValue, ParamSeries>> = BTreeMap::new();
+        for r in rows {
+            let (Some(m), Some(info)) = (r.key.model, r.model) else {
+                continue;
+            };
+            let (k, label) = series_of(g, &r.key.axes, &r.label);
+            let x = match param {
+                Some(p) => info.params()[p],
+                None => f64::from(m),
+            };
+            let q = &r.stats[table::QUANTILE];
+            facets
+                .entry(facet_of(g, &r.key.axes, None))
+                .or_default()
+                .entry(k)
+                .or_insert_with(|| (label, Vec::new()))
+                .1
+                .push((x, q.point, q.lo, q.hi));
+        }
+        for (facet, series) in facets {
+            let series: Vec<ParamSeries> = series.into_values().collect();
+            let (stem, desc) = push("fig-vs-model", &facet, &ds.models);
+            plot::fig_vs_param(
+                &stem,
+                &series,
+                &param_label(param),
+                &format!("{s}-quantile of test return"),
+                &titled(
+                    &format!("Tail {s}-quantile vs test model (mean over seeds, 95% CI)"),
+                    &desc,
+                ),
+            )?;
+        }
+    }
+
+    Ok(out)
+}
+
+fn keyed_label(g: &Grouping, axes: &[AxisValue]) -> String {
+    g.axes
+        .iter()
+        .zip(axes)
+        .map(|(a, v)| format!("{a}={v}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The settings object of summary.json.
+pub fn settings_json(
+    opts: &ReportOptions,
+    ds: &Dataset,
+    g: &Grouping,
+    s: &ReportSummary,
+) -> String {
+    let v = serde_json::json!({
+        "dataset": opts.dir.display().to_string(),
+        "sigma": opts.sigma,
+        "window": opts.window,
+        "threshold": opts.threshold,
+        "bootstrap_reps": opts.bootstrap_reps,
+        "bootstrap_seed": opts.bootstrap_seed,
+        "level": LEVEL,
+        "grouping": g.axes,
+        "by_model": g.by_model,
+        "axes": ds.axes,
+        "n_runs": s.n_runs,
+        "n_used": s.n_used,
+        "n_diverged": s.n_diverged,
+        "n_missing": s.n_missing,
+        "rsem_version": env!("CARGO_PKG_VERSION"),
+        "dataset_rsem_version": ds.version,
+    });
+    v.to_string()
+}
+
+/// The text of report.md.
+pub fn report_md(
+    opts: &ReportOptions,
+    ds: &Dataset,
+    g: &Grouping,
+    s: &ReportSummary,
+    tables: &str,
+    figs: &[FigureFile],
+) -> String {
+    let mut md = String::new();
+    let sig = opts.sigma;
+    let _ = writeln!(md, "# rsem report\n");
+    // A hand-kept or script-made commentary (e.g. the paper's numbers beside ours) lives in
+    // DIR/comparison.md, so regenerating the report never loses it.
+    if let Ok(notes) = std::fs::read_to_string(opts.dir.join("comparison.md")) {
+        let _ = writeln!(md, "{}\n", notes.trim_end());
+    }
+    let _ = writeln!(md, "## Settings\n");
+    let _ = writeln!(md, "- dataset: `{}`", opts.dir.display());
+    let _ = writeln!(
+        md,
+        "- rsem version: {} (report); dataset written by {}",
+        env!("CARGO_PKG_VERSION"),
+        ds.version.as_deref().unwrap_or("unknown")
+    );
+    let _ = writeln!(md, "- grid axes: {}", ds.axes.join(", "));
+    let mut gr = if g.axes.is_empty() {
+        "none".to_string()
+    } else {
+        g.axes.join(", ")
+    };
+    if g.by_model {
+        gr.push_str(" + test model");
+    }
+    let _ = writeln!(md, "- grouping: {gr}");
+    let _ = writeln!(md, "- sigma (risk level σ): {}", table::fmt_plain(sig));
+    let _ = writeln!(
+        md,
+        "- window (moving quantile): {} test episodes",
+        opts.window
+    );
+    let _ = writeln!(md, "- threshold: {}", table::fmt_plain(opts.threshold));
+    let _ = writeln!(
+        md,
+        "- bootstrap: {} replicates, seed {}, {}% percentile intervals, seed = resampling \
+         unit, stratified per group",
+        opts.bootstrap_reps,
+        opts.bootstrap_seed,
+        LEVEL * 100.0
+    );
+    let _ = writeln!(
+        md,
+        "- runs: {} total, {} used, {} diverged (skipped), {} ok without test returns",
+        s.n_runs, s.n_used, s.n_diverged, s.n_missing
+    );
+    let _ = writeln!(
+        md,
+        "- files: {} test_returns, {} train_curves, {} runs table part(s)",
+        ds.n_files.0, ds.n_files.1, ds.n_files.2
+    );
+    if ds.models.len() > 1 || g.by_model {
+        let list: Vec<String> = ds
+            .models
+            .iter()
+            .map(|m| {
+                format!(
+                    "{} (length {}, masspole {}, masscart {}, force_mag {})",
+                    m.index,
+                    table::fmt_plain(m.length),
+                    table::fmt_plain(m.masspole),
+                    table::fmt_plain(m.masscart),
+                    table::fmt_plain(m.force_mag)
+                )
+            })
+            .collect();
+        let _ = writeln!(md, "- test models: {}", list.join("; "));
+    }
+    for w in &s.warnings {
+        let _ = writeln!(md, "- warning: {w}");
+    }
+
+    let _ = writeln!(md, "\n## Statistics\n");
+    let _ = writeln!(
+        md,
+        "Per run and test model, over its test returns: `quantile` = empirical \
+         {sig}-quantile (the floor({sig}·n)+1-th smallest return), `cvar` = mean of the \
+         worst max(1, ceil({sig}·n)) returns, `mean`, `median`, `iqm` (interquartile mean, \
+         25% trimmed), `count_below` / `frac_below` = number / fraction of returns below {}, \
+         `moving_quantile_mean` = mean of the moving-window {sig}-quantile curve (window {}). \
+         Each cell is the mean over seeds `[95% CI]` (percentile bootstrap over seeds). \
+         `diff_vs_beta0` = paired difference stat(β) − stat(β = 0) on the seeds present in \
+         both groups; `p_improve` = fraction of seed pairs where the β ≠ 0 run has the higher \
+         {sig}-quantile (ties ½). `ref` marks the β = 0 reference rows, `NA` a missing value. \
+         Returns are printed with 2 decimals, fractions and probabilities with 3; \
+         summary.csv / summary.json hold full precision.\n",
+        table::fmt_plain(opts.threshold),
+        opts.window
+    );
+    md.push_str(tables);
+
+    let _ = writeln!(md, "\n## Figures\n");
+    let captions = |kind: &str| -> String {
+        match kind {
+            "fig-quantile" => format!(
+                "Moving-window {sig}-quantile of the test returns (window {} test episodes) vs \
+                 test-run index (end of the window). Thick line: median across seeds; band: \
+                 95% percentile-bootstrap interval of that median (seeds resampled, {} \
+                 replicates); thin line: the run with the smallest seed.",
+                opts.window, opts.bootstrap_reps
+            ),
+            "fig-tail" => "Empirical CDF P(R ≤ x) of the test returns pooled over seeds, \
+                           for returns below the pooled median; log y axis."
+                .to_string(),
+            "fig-training" => format!(
+                "Training return per episode, smoothed per run with a trailing moving \
+                 average of {TRAIN_SMOOTH} episodes for legibility (x = last episode of the \
+                 window); line: mean across seeds; \
+                 band: 95% percentile-bootstrap interval over seeds; both evaluated on at \
+                 most {TRAIN_POINTS} evenly spaced episodes and the last one."
+            ),
+            _ => format!(
+                "Mean {sig}-quantile of the test returns across seeds with its 95% bootstrap \
+                 interval (the `quantile` column) vs the test model ({}); points are dodged \
+                 horizontally per β.",
+                param_label(varying_param(&ds.models))
+            ),
+        }
+    };
+    let titles = [
+        (
+            "fig-quantile",
+            "Moving-window tail quantile (Fig. 2 replica)",
+        ),
+        ("fig-tail", "Lower tail of the test returns"),
+        ("fig-training", "Training curves"),
+        ("fig-vs-model", "Tail quantile vs test model"),
+    ];
+    for (kind, title) in titles {
+        let these: Vec<&FigureFile> = figs.iter().filter(|f| f.kind == kind).collect();
+        if these.is_empty() {
+            continue;
+        }
+        let _ = writeln!(md, "### {title}\n");
+        let _ = writeln!(md, "{}\n", captions(kind));
+        for f in these {
+            let name = f.png.file_name().unwrap().to_string_lossy();
+            let svg = f.svg.file_name().unwrap().to_string_lossy();
+            if !f.facet.is_empty() {
+                let _ = writeln!(md, "**{}**\n", f.facet);
+            }
+            let _ = writeln!(md, "![]({name})\n");
+            let _ = writeln!(md, "([SVG]({svg}))\n");
+        }
+    }
+    md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trailing_mean_full_windows() {
+        let xs = [1.0f32, 2.0, 3.0, 4.0, 5.0];
+        assert_eq!(trailing_mean(&xs, 2), vec![1.5, 2.5, 3.5, 4.5]);
+        assert_eq!(trailing_mean(&xs, 5), vec![3.0]);
+        // Window longer than the data: cut to the data.
+        assert_eq!(trailing_mean(&xs, 9), vec![3.0]);
+        assert_eq!(trailing_mean(&xs, 1), vec![1.0, 2.0, 3.0, 4.0, 5.0]);
+        assert!(trailing_mean(&[], 3).is_empty());
+    }
+
+    #[test]
+    fn decimation_keeps_ends() {
+        assert_eq!(decimated(5, 250), vec![0, 1, 2, 3, 4]);
+        let d = decimated(1000, 250);
+        assert_eq!(d.len(), 251); // 0, 4, …, 996 and the last, 999
+        assert_eq!(d[1], 4);
+        assert_eq!(*d.last().unwrap(), 999);
+        let d = decimated(1001, 250);
+        assert_eq!(d[0], 0);
+        assert_eq!(*d.last().unwrap(), 1000);
+        assert!(d.len() <= 252);
+        assert!(decimated(0, 10).is_empty());
+    }
+
+    #[test]
+    fn median_band_degenerate_cases() {
+        let a = [1.0, 2.0, 3.0];
+        // Identical curves: zero-width band at the value.
+        let (m, lo, hi) = median_band(&[&a, &a, &a], 200, 1);
+        assert_eq!(m, a.to_vec());
+        assert_eq!(lo, a.to_vec());
+        assert_eq!(hi, a.to_vec());
+        // One curve.
+        let (m, lo, _) = median_band(&[&a], 50, 1);
+        assert_eq!((m, lo), (a.to_vec(), a.to_vec()));
+        // Cut to the shortest; no replicates → NaN band.
+        let b = [5.0, 6.0];
+        let (m, lo, hi) = median_band(&[&a, &b], 0, 1);
+        assert_eq!(m, vec![3.0, 4.0]);
+        assert!(lo.iter().chain(&hi).all(|v| v.is_nan()));
+        assert_eq!(median_band(&[], 10, 1).0.len(), 0);
+    }
+
+    #[test]
+    fn median_band_matches_direct_bootstrap() {
+        // The rank trick must give the bootstrap distribution of the median:
+        // compare with the direct percentile bootstrap at many replicates.
+        let n = 15;
+        let curves: Vec<Vec<f64>> = (0..n)
+            .map(|s| {
+                (0..4)
+                    .map(|x| ((s * 37 + x * 11) % 23) as f64 + 0.5 * x as f64)
+                    .collect()
+            })
+            .collect();
+        let refs: Vec<&[f64]> = curves.iter().map(|c| c.as_slice()).collect();
+        let reps = 20_000;
+        let (m, lo, hi) = median_band(&refs, reps, 3);
+        for x in 0..4 {
+            let col: Vec<f64> = curves.iter().map(|c| c[x]).collect();
+            let direct = stats::bootstrap_ci(&col, stats::median, reps, LEVEL, 11);
+            assert_eq!(m[x], direct.point);
+            assert!(
+                (lo[x] - direct.lo).abs() <= 1.0,
+                "{} vs {}",
+                lo[x],
+                direct.lo
+            );
+            assert!(
+                (hi[x] - direct.hi).abs() <= 1.0,
+                "{} vs {}",
+                hi[x],
+                direct.hi
+            );
+            assert!(lo[x] <= m[x] && m[x] <= hi[x]);
+        }
+    }
+
+    #[test]
+    fn training_band_brackets_mean() {
+        let curves: Vec<Vec<f64>> = (0..8)
+            .map(|s| (0..30).map(|e| (e * 3 + s * 7 % 5) as f64).collect())
+            .collect();
+        let (x, c) = training_band(&curves, 20, 500, 0);
+        assert_eq!(x.len(), 30);
+        assert_eq!(x[0], 20.0);
+        for i in 0..30 {
+            let mean = curves.iter().map(|v| v[i]).sum::<f64>() / 8.0;
+            assert!((c[0][i] - mean).abs() < 1e-12);
+            assert!(c[1][i] <= mean && mean <= c[2][i]);
+        }
+        // Same input, same seed → same band.
+        assert_eq!(training_band(&curves, 20, 500, 0).1, c);
+    }
+
+    #[test]
+    fn facet_names() {
+        let f = Facet {
+            axes: vec![
+                ("baseline".into(), AxisValue::Str("batch mean".into())),
+                ("lr".into(), AxisValue::Float(0.01)),
+            ],
+            model: Some(2),
+        };
+        assert_eq!(f.suffix(), "_baseline-batch_mean_lr-0.01_model-2");
+        assert_eq!(beta_label(&AxisValue::Float(-0.01)), "β = −0.01");
+        assert_eq!(beta_label(&AxisValue::Float(-0.0)), "β = 0");
+    }
+}
