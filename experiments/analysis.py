@@ -115,7 +115,7 @@ def compare(d, t):
     if joined.height != t.height:
         fail(f"report/summary.csv has groups {s.select(keys).rows()} but analysis found {t.select(keys).rows()}")
     bad = []
-    for ours, theirs in [("quantile_mean", "quantile_mean"), ("below_mean", "below_count_mean"),
+    for ours, theirs in [("quantile_mean", "quantile_mean"), ("below_mean", "count_below_mean"),
                          ("mean_mean", "mean_mean")]:
         if theirs not in joined.columns:
             fail(f"report/summary.csv lacks column {theirs}")
