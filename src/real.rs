@@ -165,6 +165,27 @@ impl Real for f32 {
     }
 }
 
+/// Round to the nearest integer, ties to even: bit for bit `f32::round_ties_even`, but
+/// made of an add, a subtract, a compare and sign bits, so it stays inline and vectorises.
+///
+/// Why not `round_ties_even`: on baseline x86-64 (SSE2, no `roundps`) it is a call to libm's
+/// `rintf`, and one opaque call inside a lane loop makes the whole loop scalar (it was 7% of
+/// a sweep's samples by itself, and the scalarised loops around it far more).
+///
+/// How: for 0 ≤ a < 2²³, a + 2²³ lies in [2²³, 2²⁴) where the f32 spacing is exactly 1, so
+/// the addition rounds a to an integer under the default round-to-nearest-even mode and the
+/// subtraction is exact. |x| ≥ 2²³ (and ±inf, NaN) is already integral and passes through;
+/// the sign is put back so −0.3 → −0.0 as `round_ties_even` gives. Exhaustively checked
+/// against `round_ties_even` in `tests/real.rs`.
+#[inline(always)]
+pub fn rint_f32(x: f32) -> f32 {
+    const TWO23: f32 = 8_388_608.0;
+    let a = x.abs();
+    let r = (a + TWO23) - TWO23;
+    let r = if a < TWO23 { r } else { a };
+    r.copysign(x)
+}
+
 /// Branch-free sin and cos for f32: Cody–Waite reduction by π/2 and minimax polynomials
 /// (the Cephes `sinf`/`cosf` coefficients). Max abs error ≈ 1e-7 for |x| < 1e4 — tested in
 /// `tests/real.rs`. Cart-pole angles stay within ±0.25 rad, far inside that range.
@@ -175,7 +196,7 @@ pub fn sin_cos_f32(x: f32) -> (f32, f32) {
     const DP1: f32 = 1.570_312_5;
     const DP2: f32 = 4.837_513e-4;
     const DP3: f32 = 7.549_79e-8;
-    let q = (x * FRAC_2_PI).round_ties_even();
+    let q = rint_f32(x * FRAC_2_PI);
     let r = ((x - q * DP1) - q * DP2) - q * DP3;
     let z = r * r;
     let s = ((-1.951_529_6e-4 * z + 8.332_161e-3) * z - 1.666_665_5e-1) * z * r + r;
@@ -197,7 +218,7 @@ pub fn exp_f32(x: f32) -> f32 {
     const LN2_HI: f32 = 0.693_359_4;
     const LN2_LO: f32 = -2.121_944_4e-4;
     let xc = x.clamp(-87.336_54, 88.722_83);
-    let n = (xc * LOG2E).round_ties_even();
+    let n = rint_f32(xc * LOG2E);
     let r = (xc - n * LN2_HI) - n * LN2_LO;
     let p = (((((1.987_569_1e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
         + 1.666_666_5e-1)

@@ -190,3 +190,21 @@ proptest! {
         prop_assert!((c as f64 - (x as f64).cos()).abs() <= 2e-6);
     }
 }
+
+/// `rint_f32` is the vectorisable stand-in for `f32::round_ties_even` inside the lane
+/// kernels: it must be the same function, bit for bit, on every f32 (all 2³² patterns;
+/// NaNs only need to stay NaN).
+#[test]
+fn rint_f32_equals_round_ties_even_on_every_f32() {
+    let mut bad = 0u64;
+    for bits in 0..=u32::MAX {
+        let x = f32::from_bits(bits);
+        let (got, want) = (rsem::real::rint_f32(x), x.round_ties_even());
+        let same = if want.is_nan() { got.is_nan() } else { got.to_bits() == want.to_bits() };
+        if !same {
+            bad += 1;
+            assert!(bad < 10, "rint_f32({x:e}) = {got:e}, want {want:e}");
+        }
+    }
+    assert_eq!(bad, 0);
+}
