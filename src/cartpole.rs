@@ -76,7 +76,11 @@ pub fn step_f64(s: State, action: u8, p: &Physics) -> State {
     let [x, x_dot, theta, theta_dot] = s;
     let total_mass = p.total_mass();
     let polemass_length = p.polemass_length();
-    let force = if action == 1 { p.force_mag } else { -p.force_mag };
+    let force = if action == 1 {
+        p.force_mag
+    } else {
+        -p.force_mag
+    };
     let costheta = theta.cos();
     let sintheta = theta.sin();
     let temp = (force + polemass_length * (theta_dot * theta_dot) * sintheta) / total_mass;
@@ -198,8 +202,7 @@ impl<T: Real, const L: usize> Batch<T, L> {
             let temp =
                 (force + p.polemass_length * (theta_dot * theta_dot) * sintheta) / p.total_mass;
             let thetaacc = (p.gravity * sintheta - costheta * temp)
-                / (p.length
-                    * (p.four_thirds - p.masspole * (costheta * costheta) / p.total_mass));
+                / (p.length * (p.four_thirds - p.masspole * (costheta * costheta) / p.total_mass));
             let xacc = temp - p.polemass_length * thetaacc * costheta / p.total_mass;
             let nx = x + p.tau * x_dot;
             let nxd = x_dot + p.tau * xacc;
@@ -222,4 +225,39 @@ impl<T: Real, const L: usize> Batch<T, L> {
         }
         alive_count
     }
+}
+
+crate::simd::isa_dispatch! {
+    /// Step every batch `steps` times with a fixed action pattern (lane l pushes right on
+    /// even steps when l is even, on odd steps when odd), compiled for `isa`; returns the
+    /// real (alive) transitions. For throughput benchmarks of raw SoA stepping.
+    pub fn step_batches_on<const L: usize>(
+        batches: &mut [Batch<f32, L>],
+        phys: &LanePhysics<f32>,
+        steps: u32,
+        max_steps: u32
+    ) -> u64 => step_batches_body
+}
+
+#[inline(always)]
+fn step_batches_body<const L: usize>(
+    batches: &mut [Batch<f32, L>],
+    phys: &LanePhysics<f32>,
+    steps: u32,
+    max_steps: u32,
+) -> u64 {
+    // Batch-outer, step-inner: batches are independent, and one batch's state then stays in
+    // registers for all its steps (step-outer re-loads every batch each step and ran 3×
+    // slower per lane at 256 batches).
+    let mut alive = 0u64;
+    for b in batches.iter_mut() {
+        for t in 0..steps {
+            let mut push = [false; L];
+            for (l, p) in push.iter_mut().enumerate() {
+                *p = (l as u32 + t) % 2 == 0;
+            }
+            alive += b.step(&push, phys, max_steps) as u64;
+        }
+    }
+    alive
 }

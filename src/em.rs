@@ -25,6 +25,7 @@ use crate::optim::{step_size, AdamParams, Optimizer};
 use crate::policy::{self, Layout};
 use crate::real::Real;
 use crate::rng::{stream, Purpose, Stream};
+use crate::simd::{isa_dispatch, Isa};
 use ndarray::Array2;
 use rand_core::Rng;
 
@@ -64,7 +65,9 @@ pub fn step_weights(
         Weighting::Trajectory => ep[0],
     };
     let mut w: Vec<Vec<f64>> = if beta == 0.0 {
-        rtg.iter().map(|ep| (0..ep.len()).map(|t| ret(ep, t)).collect()).collect()
+        rtg.iter()
+            .map(|ep| (0..ep.len()).map(|t| ret(ep, t)).collect())
+            .collect()
     } else {
         let shift = if normalize {
             let xs: Vec<f64> = rtg
@@ -76,7 +79,11 @@ pub fn step_weights(
             0.0
         };
         rtg.iter()
-            .map(|ep| (0..ep.len()).map(|t| (beta * ret(ep, t) - shift).exp()).collect())
+            .map(|ep| {
+                (0..ep.len())
+                    .map(|t| (beta * ret(ep, t) - shift).exp())
+                    .collect()
+            })
             .collect()
     };
     if baseline != Baseline::None {
@@ -85,7 +92,11 @@ pub fn step_weights(
             let mean = w.iter().flatten().sum::<f64>() / n as f64;
             let scale = if baseline == Baseline::Standardize {
                 let ss: f64 = w.iter().flatten().map(|v| (v - mean) * (v - mean)).sum();
-                let std = if n > 1 { (ss / (n - 1) as f64).sqrt() } else { 0.0 };
+                let std = if n > 1 {
+                    (ss / (n - 1) as f64).sqrt()
+                } else {
+                    0.0
+                };
                 1.0 / (std + f32::EPSILON as f64)
             } else {
                 1.0
@@ -147,15 +158,66 @@ struct Trajectories<T, const L: usize> {
     /// Steps actually stored per episode (max over lanes).
     span: Vec<usize>,
     len: Vec<[u32; L]>,
+    /// The rollout's forward pass (see [`Record`]): `pre` at `((n·T) + t)·H + j`, `d` at
+    /// `n·T + t`.
+    pre: Vec<[T; L]>,
+    d: Vec<[T; L]>,
 }
 
-/// Where a rollout records its observations and actions: the buffers and the episode row.
-pub(crate) type Record<'a, T, const L: usize> =
-    (&'a mut Array2<[[T; L]; 4]>, &'a mut Array2<[bool; L]>, usize);
+/// Where a rollout records episode row `n`: observations, actions, and the forward pass's
+/// hidden pre-activations (`pre`, H per step) and logit differences (`d`).
+///
+/// Why record the forward pass: θ does not change between the E-step rollout and the first
+/// M-step gradient, so that gradient needs exactly the activations the rollout computed —
+/// the same function on the same inputs, hence the same bits. Keeping them saves the
+/// M-step its forward pass (≈ a third of its work when K = 1). Cost: H + 1 lane vectors
+/// per step, 1.1 KiB per step for H = 16 and 16 lanes (≈ 220 KiB per episode of 200 steps).
+pub(crate) struct Record<'a, T, const L: usize> {
+    pub obs: &'a mut Array2<[[T; L]; 4]>,
+    pub right: &'a mut Array2<[bool; L]>,
+    /// Row n's pre-activations, step-major: step t's H units at `t·H ..`.
+    pub pre: &'a mut [[T; L]],
+    /// Row n's logit differences, one per step.
+    pub d: &'a mut [[T; L]],
+    pub n: usize,
+}
 
 /// Initial parameters of the agent with this seed (independent of β).
 pub fn initial_params(cfg: &RunConfig, seed: u64) -> Vec<f64> {
-    policy::init_params(cfg.hidden as usize, &mut stream(seed, Purpose::PolicyInit, 0))
+    policy::init_params(
+        cfg.hidden as usize,
+        &mut stream(seed, Purpose::PolicyInit, 0),
+    )
+}
+
+/// The action of every lane: greedy (d > 0, i.e. π(1|s) > ½), or sampled with one uniform
+/// per lane from the lane's stream (every lane draws, so a lane's k-th step always uses its
+/// stream's k-th number after the reset draws).
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+pub(crate) fn choose_actions<T: Real, const L: usize>(
+    d: &[T; L],
+    rngs: &mut [Stream; L],
+    greedy: bool,
+) -> [bool; L] {
+    // Lane loops written out (not `array::from_fn`, which may be outlined and then compiled
+    // at baseline, outside the ISA wrapper).
+    let mut right = [false; L];
+    if greedy {
+        for l in 0..L {
+            right[l] = d[l] > T::ZERO;
+        }
+    } else {
+        let p = policy::prob_right(d);
+        let mut u = [T::ZERO; L];
+        for (ul, rng) in u.iter_mut().zip(rngs.iter_mut()) {
+            *ul = T::unit_from_bits(rng.next_u64());
+        }
+        for l in 0..L {
+            right[l] = u[l] < p[l];
+        }
+    }
+    right
 }
 
 /// Run one episode per lane in lockstep with the current policy, recording into row `n` of
@@ -163,6 +225,7 @@ pub fn initial_params(cfg: &RunConfig, seed: u64) -> Vec<f64> {
 /// it first draws the reset state, then one uniform per step for the action.
 /// Returns each lane's episode length.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)] // compiled inside each ISA wrapper (see `crate::simd`)
 pub(crate) fn rollout<T: Real, const L: usize>(
     lay: Layout,
     params: &[[T; L]],
@@ -180,16 +243,17 @@ pub(crate) fn rollout<T: Real, const L: usize>(
     let mut t = 0usize;
     while b.any_alive() {
         let obs = [b.x, b.x_dot, b.theta, b.theta_dot];
-        let d = policy::forward(lay, params, &obs, pre);
-        let right: [bool; L] = if greedy {
-            std::array::from_fn(|l| d[l] > T::ZERO)
-        } else {
-            let p = policy::prob_right(&d);
-            std::array::from_fn(|l| T::unit_from_bits(rngs[l].next_u64()) < p[l])
+        let h = lay.hidden;
+        let pre_t = match record.as_mut() {
+            Some(rec) => &mut rec.pre[t * h..(t + 1) * h],
+            None => &mut *pre,
         };
-        if let Some((o, r, n)) = record.as_mut() {
-            o[[*n, t]] = obs;
-            r[[*n, t]] = right;
+        let d = policy::forward(lay, params, &obs, pre_t);
+        let right = choose_actions(&d, rngs, greedy);
+        if let Some(rec) = record.as_mut() {
+            rec.obs[[rec.n, t]] = obs;
+            rec.right[[rec.n, t]] = right;
+            rec.d[t] = d;
         }
         b.step(&right, phys, max_steps);
         t += 1;
@@ -200,7 +264,20 @@ pub(crate) fn rollout<T: Real, const L: usize>(
 /// Train a pack of agents that share `cfg` except for seed and β.
 ///
 /// `agents.len()` may be below `L`: empty lanes replay the first agent and are dropped.
+/// Runs on the best instruction set of this CPU ([`Isa::selected`]); the result is the same
+/// on every one ([`train_pack_on`]).
 pub fn train_pack<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<TrainOutcome> {
+    train_pack_on::<L>(Isa::selected(), cfg, agents)
+}
+
+isa_dispatch! {
+    /// [`train_pack`] compiled for a given instruction set (bit-identical results on all).
+    pub fn train_pack_on<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<TrainOutcome>
+        => train_pack_body
+}
+
+#[inline(always)]
+fn train_pack_body<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<TrainOutcome> {
     assert!(!agents.is_empty() && agents.len() <= L);
     let lane_agent: [Agent; L] = std::array::from_fn(|l| agents[l.min(agents.len() - 1)]);
     let lay = Layout::new(cfg.hidden as usize);
@@ -225,6 +302,8 @@ pub fn train_pack<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<Trai
         weight: Array2::from_elem((n_ep, t_max), [0.0; L]),
         span: vec![0; n_ep],
         len: vec![[0; L]; n_ep],
+        pre: vec![[0.0; L]; n_ep * t_max * lay.hidden],
+        d: vec![[0.0; L]; n_ep * t_max],
     };
     let mut pre = vec![[0.0f32; L]; lay.hidden];
     let mut grad = vec![[0.0f32; L]; np];
@@ -248,7 +327,13 @@ pub fn train_pack<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<Trai
                 &mut rngs,
                 false,
                 &mut pre,
-                Some((&mut tr.obs, &mut tr.right, n)),
+                Some(Record {
+                    obs: &mut tr.obs,
+                    right: &mut tr.right,
+                    pre: &mut tr.pre[n * t_max * lay.hidden..(n + 1) * t_max * lay.hidden],
+                    d: &mut tr.d[n * t_max..(n + 1) * t_max],
+                    n,
+                }),
             );
             tr.len[n] = len;
             tr.span[n] = span;
@@ -283,17 +368,27 @@ pub fn train_pack<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<Trai
             diverged[l] |= !finite;
         }
         // ---- M-step: K gradient steps on the fixed sample.
-        for _ in 0..cfg.m_steps {
+        let h = lay.hidden;
+        for m in 0..cfg.m_steps {
             grad.iter_mut().for_each(|g| *g = [0.0; L]);
             for n in 0..n_ep {
                 for t in 0..tr.span[n] {
                     let obs = &tr.obs[[n, t]];
-                    let d = policy::forward(lay, &params, obs, &mut pre);
+                    let at = n * t_max + t;
+                    // First gradient step: θ is the rollout's θ, so its forward pass is the
+                    // one recorded (same bits). Later steps (K > 1) recompute it under the
+                    // updated θ.
+                    let (pre_t, d) = if m == 0 {
+                        (&tr.pre[at * h..(at + 1) * h], tr.d[at])
+                    } else {
+                        let d = policy::forward(lay, &params, obs, &mut pre);
+                        (&pre[..], d)
+                    };
                     policy::accumulate_grad(
                         lay,
                         &params,
                         obs,
-                        &pre,
+                        pre_t,
                         &d,
                         &tr.right[[n, t]],
                         &tr.weight[[n, t]],

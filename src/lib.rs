@@ -19,5 +19,6 @@ pub mod real;
 pub mod record;
 pub mod report;
 pub mod rng;
+pub mod simd;
 pub mod store;
 pub mod sweep;

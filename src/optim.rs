@@ -72,7 +72,11 @@ pub struct Optimizer<T, const L: usize> {
 
 impl<T: Real, const L: usize> Optimizer<T, L> {
     pub fn new(kind: OptimizerKind, adam: AdamParams, n_params: usize) -> Self {
-        let n_state = if kind == OptimizerKind::Adam { n_params } else { 0 };
+        let n_state = if kind == OptimizerKind::Adam {
+            n_params
+        } else {
+            0
+        };
         Optimizer {
             kind,
             adam,
@@ -87,6 +91,7 @@ impl<T: Real, const L: usize> Optimizer<T, L> {
     }
 
     /// θ ← θ + update(g) with step size `lr` for this step.
+    #[inline(always)] // compiled inside each ISA wrapper (see `crate::simd`)
     pub fn ascend(&mut self, params: &mut [[T; L]], g: &[[T; L]], lr: f64) {
         self.t += 1;
         match self.kind {

@@ -104,38 +104,63 @@ pub fn forward<T: Real, const L: usize>(
     let h = lay.hidden;
     let mut z0 = params[lay.b2(0)];
     let mut z1 = params[lay.b2(1)];
+    let o = *obs;
     for j in 0..h {
-        let mut acc = params[lay.b1(j)];
-        for i in 0..4 {
-            let w = &params[lay.w1(j, i)];
-            for l in 0..L {
-                acc[l] += w[l] * obs[i][l];
-            }
-        }
-        pre[j] = acc;
-        let (w20, w21) = (&params[lay.w2(0, j)], &params[lay.w2(1, j)]);
+        // One fused lane loop over local copies per hidden unit: nested `for i { for l }`
+        // loops over rows of the parameter slice were vectorised along the wrong axis (i,
+        // with gathers) or not at all. Per lane the operations and their order are those of
+        // the textbook loop: acc = (((b1 + w1₀·o₀) + w1₁·o₁) + w1₂·o₂) + w1₃·o₃.
+        let w: [[T; L]; 4] = params[lay.w1(j, 0)..lay.w1(j, 0) + 4]
+            .try_into()
+            .expect("4 inputs");
+        let (b1, w20, w21) = (
+            params[lay.b1(j)],
+            params[lay.w2(0, j)],
+            params[lay.w2(1, j)],
+        );
+        let mut acc = b1;
         for l in 0..L {
-            let hj = acc[l].max(T::ZERO);
+            let mut a = acc[l];
+            a += w[0][l] * o[0][l];
+            a += w[1][l] * o[1][l];
+            a += w[2][l] * o[2][l];
+            a += w[3][l] * o[3][l];
+            acc[l] = a;
+            let hj = a.max(T::ZERO);
             z0[l] += w20[l] * hj;
             z1[l] += w21[l] * hj;
         }
+        pre[j] = acc;
     }
-    std::array::from_fn(|l| z1[l] - z0[l])
+    // Explicit lane loops, not `std::array::from_fn`: from_fn is not always inlined, and an
+    // outlined helper is compiled at baseline (SSE2) outside the ISA wrappers of
+    // `crate::simd` (it was ~25% of the samples when it happened).
+    let mut d = [T::ZERO; L];
+    for l in 0..L {
+        d[l] = z1[l] - z0[l];
+    }
+    d
 }
 
 /// π(1|s) per lane from the logit difference.
 #[inline(always)]
 pub fn prob_right<T: Real, const L: usize>(d: &[T; L]) -> [T; L] {
-    std::array::from_fn(|l| d[l].sigmoid())
+    let mut p = [T::ZERO; L];
+    for l in 0..L {
+        p[l] = d[l].sigmoid();
+    }
+    p
 }
 
 /// log π(a|s) per lane (a = 1 when `right[l]`).
 #[inline(always)]
 pub fn log_prob<T: Real, const L: usize>(d: &[T; L], right: &[bool; L]) -> [T; L] {
-    std::array::from_fn(|l| {
+    let mut lp = [T::ZERO; L];
+    for l in 0..L {
         let x = if right[l] { -d[l] } else { d[l] };
-        -x.softplus()
-    })
+        lp[l] = -x.softplus();
+    }
+    lp
 }
 
 /// Accumulate `scale[l] · ∇_θ log π(a|s)` into `grad` for every lane, given the forward
@@ -160,42 +185,59 @@ pub fn accumulate_grad<T: Real, const L: usize>(
     // c = scale · ∂ log π(a|s)/∂d;  ∂/∂z₁ = c, ∂/∂z₀ = −c.
     // a − σ(d) is σ(−d) for a = 1 and −σ(d) for a = 0; written so, it keeps full relative
     // precision when the taken action was already likely.
-    let c: [T; L] = std::array::from_fn(|l| {
+    let mut c = [T::ZERO; L];
+    for l in 0..L {
         let g = if right[l] {
             (-d[l]).sigmoid()
         } else {
             -d[l].sigmoid()
         };
-        scale[l] * g
-    });
+        c[l] = scale[l] * g;
+    }
     for l in 0..L {
         grad[lay.b2(1)][l] += c[l];
         grad[lay.b2(0)][l] -= c[l];
     }
+    let o = *obs;
     for j in 0..h {
         let (w20, w21) = (params[lay.w2(0, j)], params[lay.w2(1, j)]);
         let pj = pre[j];
-        let mut dh = [T::ZERO; L];
+        // Load the unit's seven gradient rows, update them in one fused lane loop, store
+        // them back: nested loops over slice rows were vectorised along the wrong axis (with
+        // gathers and scatters) — 60% of the samples. Per lane and per parameter the
+        // operations are unchanged: grad += term, in step order.
+        let (g21, g20, gb1) = (grad[lay.w2(1, j)], grad[lay.w2(0, j)], grad[lay.b1(j)]);
+        let (mut g21, mut g20, mut gb1) = (g21, g20, gb1);
+        let mut gw: [[T; L]; 4] = grad[lay.w1(j, 0)..lay.w1(j, 0) + 4]
+            .try_into()
+            .expect("4 inputs");
         for l in 0..L {
             let on = pj[l] > T::ZERO;
             let hj = if on { pj[l] } else { T::ZERO };
-            grad[lay.w2(1, j)][l] += c[l] * hj;
-            grad[lay.w2(0, j)][l] -= c[l] * hj;
+            g21[l] += c[l] * hj;
+            g20[l] -= c[l] * hj;
             let g = c[l] * (w21[l] - w20[l]);
-            dh[l] = if on { g } else { T::ZERO };
-            grad[lay.b1(j)][l] += dh[l];
+            let dh = if on { g } else { T::ZERO };
+            gb1[l] += dh;
+            gw[0][l] += dh * o[0][l];
+            gw[1][l] += dh * o[1][l];
+            gw[2][l] += dh * o[2][l];
+            gw[3][l] += dh * o[3][l];
         }
-        for i in 0..4 {
-            let gi = &mut grad[lay.w1(j, i)];
-            for l in 0..L {
-                gi[l] += dh[l] * obs[i][l];
-            }
-        }
+        grad[lay.w2(1, j)] = g21;
+        grad[lay.w2(0, j)] = g20;
+        grad[lay.b1(j)] = gb1;
+        grad[lay.w1(j, 0)..lay.w1(j, 0) + 4].copy_from_slice(&gw);
     }
 }
 
 /// Single-agent convenience for tests and tools: log π(a|s) and its gradient, in f64.
-pub fn log_prob_and_grad(hidden: usize, params: &[f64], s: &[f64; 4], right: bool) -> (f64, Vec<f64>) {
+pub fn log_prob_and_grad(
+    hidden: usize,
+    params: &[f64],
+    s: &[f64; 4],
+    right: bool,
+) -> (f64, Vec<f64>) {
     let lay = Layout::new(hidden);
     let p: Vec<[f64; 1]> = params.iter().map(|&v| [v]).collect();
     let obs = [[s[0]], [s[1]], [s[2]], [s[3]]];
@@ -205,4 +247,48 @@ pub fn log_prob_and_grad(hidden: usize, params: &[f64], s: &[f64; 4], right: boo
     let mut g = vec![[0.0]; lay.n_params()];
     accumulate_grad(lay, &p, &obs, &pre, &d, &[right], &[1.0], &mut g);
     (lp, g.into_iter().map(|v| v[0]).collect())
+}
+
+crate::simd::isa_dispatch! {
+    /// The policy kernels alone over a batch of observations, compiled for `isa`: forward
+    /// at every observation and, when `backward`, ∇log π accumulated into `grad` with unit
+    /// weights. Returns the sum of the logit differences (so nothing is optimised away).
+    /// For throughput benchmarks.
+    pub fn kernels_on<const L: usize>(
+        hidden: usize,
+        params: &[[f32; L]],
+        obs: &[[[f32; L]; 4]],
+        grad: &mut [[f32; L]],
+        backward: bool
+    ) -> f32 => kernels_body
+}
+
+#[inline(always)]
+fn kernels_body<const L: usize>(
+    hidden: usize,
+    params: &[[f32; L]],
+    obs: &[[[f32; L]; 4]],
+    grad: &mut [[f32; L]],
+    backward: bool,
+) -> f32 {
+    let lay = Layout::new(hidden);
+    let mut pre = [[0.0f32; L]; 64];
+    let pre = &mut pre[..hidden.min(64)];
+    assert_eq!(pre.len(), hidden, "kernels_on: hidden ≤ 64");
+    let mut acc = [0.0f32; L];
+    let ones = [1.0f32; L];
+    for (t, o) in obs.iter().enumerate() {
+        let d = forward(lay, params, o, pre);
+        if backward {
+            let mut right = [false; L];
+            for (l, r) in right.iter_mut().enumerate() {
+                *r = (l + t) % 2 == 0;
+            }
+            accumulate_grad(lay, params, o, pre, &d, &right, &ones, grad);
+        }
+        for l in 0..L {
+            acc[l] += d[l];
+        }
+    }
+    acc.iter().sum()
 }

@@ -979,3 +979,80 @@ fn several_episodes_and_gradient_steps_per_iteration() {
         );
     }
 }
+
+// ---------------------------------------------------------------------------------------
+// Instruction-set dispatch (`rsem::simd`): every compiled path gives the portable bits
+// ---------------------------------------------------------------------------------------
+
+/// The trainer and the test runs are compiled for baseline x86-64, AVX2 and AVX-512 and
+/// picked at run time. Results must not depend on which ran: whole training runs (final
+/// parameters to the bit, every episode length) and test runs under every path this CPU
+/// has equal the portable path's — for the paper protocol (a few hundred episodes) and for
+/// N = 2, K = 2 with normalisation, a baseline and mean reduction, and for L = 16 and L = 4.
+#[test]
+fn every_isa_path_gives_the_portable_bits() {
+    use rsem::em::train_pack_on;
+    use rsem::evaluate::{test_pack_on, TestSpec};
+    use rsem::simd::Isa;
+    let paper = RunConfig {
+        train_episodes: 300,
+        ..RunConfig::default()
+    };
+    let options = RunConfig {
+        train_episodes: 60,
+        episodes_per_iter: 2,
+        m_steps: 2,
+        normalize: true,
+        baseline: Baseline::Standardize,
+        reduce: Reduce::Mean,
+        ..RunConfig::default()
+    };
+    let agents: Vec<Agent> = (0..16)
+        .map(|i| Agent {
+            seed: 100 + i / 3,
+            beta: [-0.01, 0.0, 0.01][(i % 3) as usize],
+        })
+        .collect();
+    let paths: Vec<Isa> = Isa::ALL.into_iter().filter(|i| i.available()).collect();
+    eprintln!("ISA paths on this CPU: {paths:?}");
+    for cfg in [&paper, &options] {
+        let want16 = train_pack_on::<16>(Isa::Portable, cfg, &agents);
+        let want4 = train_pack_on::<4>(Isa::Portable, cfg, &agents[..4]);
+        let params: Vec<Vec<f64>> = want16.iter().map(|o| o.params.clone()).collect();
+        let seeds: Vec<u64> = agents.iter().map(|a| a.seed).collect();
+        for greedy in [false, true] {
+            let spec = TestSpec {
+                hidden: cfg.hidden as usize,
+                params: &params,
+                seeds: &seeds,
+                model: &cfg.test_models[0],
+                episodes: 40,
+                max_steps: cfg.max_steps,
+                greedy,
+            };
+            let want_test = test_pack_on::<16>(Isa::Portable, &spec);
+            for &isa in &paths {
+                assert_eq!(
+                    test_pack_on::<16>(isa, &spec),
+                    want_test,
+                    "{isa:?} greedy={greedy}"
+                );
+            }
+        }
+        for &isa in &paths {
+            let got = train_pack_on::<16>(isa, cfg, &agents);
+            for (g, w) in got.iter().zip(&want16) {
+                assert_eq!(g.lengths, w.lengths, "{isa:?}");
+                assert_eq!(g.status, w.status, "{isa:?}");
+                let gb: Vec<u64> = g.params.iter().map(|p| p.to_bits()).collect();
+                let wb: Vec<u64> = w.params.iter().map(|p| p.to_bits()).collect();
+                assert_eq!(gb, wb, "{isa:?}: parameters differ");
+            }
+            assert_eq!(
+                train_pack_on::<4>(isa, cfg, &agents[..4]),
+                want4,
+                "{isa:?} L=4"
+            );
+        }
+    }
+}

@@ -200,7 +200,11 @@ fn rint_f32_equals_round_ties_even_on_every_f32() {
     for bits in 0..=u32::MAX {
         let x = f32::from_bits(bits);
         let (got, want) = (rsem::real::rint_f32(x), x.round_ties_even());
-        let same = if want.is_nan() { got.is_nan() } else { got.to_bits() == want.to_bits() };
+        let same = if want.is_nan() {
+            got.is_nan()
+        } else {
+            got.to_bits() == want.to_bits()
+        };
         if !same {
             bad += 1;
             assert!(bad < 10, "rint_f32({x:e}) = {got:e}, want {want:e}");

@@ -1,0 +1,116 @@
+#!/usr/bin/env bash
+# rsem against its peers (PyTorch, numpy, JAX, env-only), side by side in one invocation.
+#
+#   benches/compare.sh            # full mode: the paper grid for rsem, the full peer protocol
+#   QUICK=1 benches/compare.sh    # quick: peers in PEERS_QUICK mode (rsem still runs the grid)
+#
+# Builds rsem (release); runs `rsem run` on the paper grid (300 agents × (1000 train + 500
+# test episodes)) with --threads 1 and 2 and reads real env-steps/s from its summary line;
+# runs examples/fingerprint (48 paper-protocol agents in packs of 16 on one thread) for the
+# per-agent train and test times, per-phase throughput, lane occupancy and raw SoA stepping;
+# runs benches/peers/run_peers.sh; then prints a table of ratios (rsem / peer, real env-steps
+# per second, same workload) and writes results/bench/<date>-<cpu>.md and .jsonl with the
+# date, CPU model, core count, rustc and Python package versions.
+#
+# Knobs: QUICK=1; PEERS_VENV, PEERS_NO_INSTALL (passed to run_peers.sh); OUT_DIR (default
+# results/bench). The machine may be shared: the load average is recorded with the results,
+# and every number in one table comes from the same invocation.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT_DIR="${OUT_DIR:-results/bench}"
+MODE=full
+if [[ -n "${QUICK:-}" && "${QUICK}" != 0 ]]; then MODE=quick; fi
+log() { echo "[compare] $*" >&2; }
+tmp="$(mktemp -d)"
+trap 'rm -rf "$tmp"' EXIT
+
+log "building rsem (release)"
+cargo build --release --quiet
+cargo build --release --quiet --example fingerprint
+
+rsem_jsonl="$tmp/rsem.jsonl"
+: > "$rsem_jsonl"
+for threads in 1 2; do
+    log "rsem run (paper grid) --threads $threads"
+    t0=$(date +%s.%N)
+    target/release/rsem run --out "$tmp/paper-$threads" --threads "$threads" 2> "$tmp/run-$threads.err"
+    t1=$(date +%s.%N)
+    line="$(grep -E 'env-steps in' "$tmp/run-$threads.err" | tail -1)"
+    echo "$line" >&2
+    python3 - "$line" "$threads" "$t0" "$t1" >> "$rsem_jsonl" <<'PY'
+import json, re, sys
+line, threads, t0, t1 = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
+m = re.search(r"([\d.]+)M env-steps in ([\d.]+)s \(([\d.]+)M/s", line)
+print(json.dumps({"peer": "rsem", "what": "paper_grid", "threads": threads, "agents": 300,
+                  "env_steps": round(float(m.group(1)) * 1e6), "sweep_s": float(m.group(2)),
+                  "steps_per_s": float(m.group(3)) * 1e6, "process_wall_s": round(t1 - t0, 3)}))
+PY
+done
+log "rsem fingerprint example (48 agents, 1 thread: per-agent train/test times)"
+target/release/examples/fingerprint 48 2> "$tmp/fp.err" > "$tmp/fp.out"
+cat "$tmp/fp.out" >&2
+grep '^{' "$tmp/fp.err" | python3 -c 'import json,sys; d=json.loads(sys.stdin.read()); d.update(peer="rsem", what="agents_1thread"); print(json.dumps(d))' >> "$rsem_jsonl"
+
+log "peers ($MODE)"
+peers_jsonl="$tmp/peers.jsonl"
+if [[ "$MODE" == quick ]]; then export PEERS_QUICK=1; else unset PEERS_QUICK || true; fi
+benches/peers/run_peers.sh "$peers_jsonl"
+
+mkdir -p "$OUT_DIR"
+python3 - "$rsem_jsonl" "$peers_jsonl" "$OUT_DIR" "$MODE" "${PEERS_VENV:-benches/peers/.venv}" <<'PY'
+import datetime, json, os, platform, re, subprocess, sys
+rsem_path, peers_path, out_dir, mode, venv = sys.argv[1:]
+rsem = [json.loads(l) for l in open(rsem_path) if l.strip()]
+peers = [json.loads(l) for l in open(peers_path) if l.strip().startswith("{")]
+cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
+cores = os.cpu_count()
+rustc = subprocess.run(["rustc", "--version"], capture_output=True, text=True).stdout.strip()
+try:
+    load = open("/proc/loadavg").read().split()[:3]
+except OSError:
+    load = []
+versions = {}
+for p in peers:
+    versions.update(p.get("versions") or {})
+date = datetime.datetime.now().strftime("%Y-%m-%d")
+meta = {"date": date, "cpu": cpu, "cores": cores, "rustc": rustc, "mode": mode,
+        "loadavg": load, "python_versions": versions}
+grid = {r["threads"]: r for r in rsem if r.get("what") == "paper_grid"}
+fp = next(r for r in rsem if r.get("what") == "agents_1thread")
+r1, r2 = grid[1]["steps_per_s"], grid[2]["steps_per_s"]
+rows = [("rsem, paper grid, 1 thread (train+test, Parquet written)", r1, "", ""),
+        ("rsem, paper grid, 2 threads", r2, "", f"2-thread efficiency {r2 / (2 * r1):.0%}"),
+        ("rsem, training only, 1 thread, packs of 16", fp["train_steps_per_s"], "", f"lane occupancy {fp['train_lane_occupancy']:.0%}"),
+        ("rsem, test runs only, 1 thread", fp["test_steps_per_s"], "", ""),
+        ("rsem, raw SoA stepping, 1024 lanes, 1 thread", fp["raw_env_lane_steps_per_s"], "", "lane-steps/s")]
+lines = []
+for p in peers:
+    if "skipped" in p:
+        lines.append((p["peer"], None, None, "skipped: " + p["skipped"]))
+        continue
+    sps = p.get("real_steps_per_s") or p.get("steps_per_s")
+    if p["peer"].startswith("env_only"):
+        ref, refname = fp["raw_env_lane_steps_per_s"], "raw"
+    else:
+        ref, refname = r1, "grid 1t"
+    note = f"{p.get('agents', p.get('envs', ''))} agents/envs, {p.get('train_episodes', '')}+{p.get('test_episodes', '')} ep"
+    lines.append((p["peer"], sps, ref / sps if sps else None, f"rsem {refname} / peer; {note}"))
+md = [f"# rsem vs peers — {date}", "",
+      f"- CPU: {cpu} ({cores} cores), {rustc}; mode: {mode}; load average at the end: {' '.join(load)}",
+      f"- Python packages: {', '.join(f'{k} {v}' for k, v in sorted(versions.items())) or 'n/a'}",
+      "- Units: real (alive) env-steps per second, wall clock, same workload (paper protocol, β = 0 for peers).",
+      f"- Per agent (rsem, 1 thread, packs of 16): train {fp['train_s_per_agent'] * 1e3:.2f} ms, test {fp['test_s_per_agent'] * 1e3:.2f} ms.",
+      "", "| what | env-steps/s | note |", "| --- | ---: | --- |"]
+md += [f"| {a} | {b / 1e6:.2f} M | {d} |" for a, b, _, d in rows]
+md += ["", "| peer | peer env-steps/s | rsem / peer | note |", "| --- | ---: | ---: | --- |"]
+md += [f"| {a} | {'' if b is None else f'{b / 1e6:.3f} M'} | {'' if c is None else f'{c:,.1f}×'} | {d} |" for a, b, c, d in lines]
+text = "\n".join(md) + "\n"
+print(text)
+stem = os.path.join(out_dir, f"{date}-{re.sub(r'[^A-Za-z0-9]+', '-', cpu).strip('-')}")
+open(stem + ".md", "w").write(text)
+with open(stem + ".jsonl", "w") as f:
+    f.write(json.dumps({"meta": meta}) + "\n")
+    for r in rsem + peers:
+        f.write(json.dumps(r) + "\n")
+print(f"[compare] wrote {stem}.md and {stem}.jsonl", file=sys.stderr)
+PY
