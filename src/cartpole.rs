@@ -254,7 +254,7 @@ fn step_batches_body<const L: usize>(
         for t in 0..steps {
             let mut push = [false; L];
             for (l, p) in push.iter_mut().enumerate() {
-                *p = (l as u32 + t) % 2 == 0;
+                *p = (l as u32 + t) & 1 == 0;
             }
             alive += b.step(&push, phys, max_steps) as u64;
         }

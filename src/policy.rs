@@ -282,7 +282,7 @@ fn kernels_body<const L: usize>(
         if backward {
             let mut right = [false; L];
             for (l, r) in right.iter_mut().enumerate() {
-                *r = (l + t) % 2 == 0;
+                *r = (l + t) & 1 == 0;
             }
             accumulate_grad(lay, params, o, pre, &d, &right, &ones, grad);
         }
