@@ -93,7 +93,10 @@ for p in peers:
         ref, refname = fp["raw_env_lane_steps_per_s"], "raw"
     else:
         ref, refname = r1, "grid 1t"
-    note = f"{p.get('agents', p.get('envs', ''))} agents/envs, {p.get('train_episodes', '')}+{p.get('test_episodes', '')} ep"
+    if p["peer"].startswith("env_only"):
+        note = f"{p.get('envs', '')} envs, random actions"
+    else:
+        note = f"{p.get('agents', '')} agents, {p.get('train_episodes', '')}+{p.get('test_episodes', '')} episodes"
     lines.append((p["peer"], sps, ref / sps if sps else None, f"rsem {refname} / peer; {note}"))
 md = [f"# rsem vs peers — {date}", "",
       f"- CPU: {cpu} ({cores} cores), {rustc}; mode: {mode}; load average at the end: {' '.join(load)}",
