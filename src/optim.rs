@@ -91,6 +91,7 @@ impl<T: Real, const L: usize> Optimizer<T, L> {
     }
 
     /// θ ← θ + update(g) with step size `lr` for this step.
+    #[inline(always)] // compiled inside each ISA wrapper (see `crate::simd`)
     pub fn ascend(&mut self, params: &mut [[T; L]], g: &[[T; L]], lr: f64) {
         self.t += 1;
         match self.kind {
