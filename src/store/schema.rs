@@ -167,6 +167,21 @@ impl AxisCols {
     }
 }
 
+/// Episode index, return and length columns of one run's episodes (reward is +1 per
+/// step, so the return is the length).
+fn append_episodes(
+    lens: &[u32],
+    ep: &mut UInt32Builder,
+    ret: &mut Float64Builder,
+    len: &mut UInt32Builder,
+) {
+    for (e, &l) in lens.iter().enumerate() {
+        ep.append_value(e as u32);
+        ret.append_value(l as f64);
+        len.append_value(l);
+    }
+}
+
 /// Rows of `test_returns` for these records.
 pub fn test_returns_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
     let mut run_id = UInt64Builder::new();
@@ -192,11 +207,7 @@ pub fn test_returns_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
             mp.append_value_n(phys.masspole, n);
             mc.append_value_n(phys.masscart, n);
             mf.append_value_n(phys.force_mag, n);
-            for (e, &l) in lens.iter().enumerate() {
-                ep.append_value(e as u32);
-                ret.append_value(l as f64);
-                len.append_value(l);
-            }
+            append_episodes(lens, &mut ep, &mut ret, &mut len);
         }
     }
     let mut cols: Vec<ArrayRef> = vec![Arc::new(run_id.finish())];
@@ -224,11 +235,7 @@ pub fn train_curves_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
         let n = r.train_lengths.len();
         run_id.append_value_n(r.run_id, n);
         axes.append(r, n);
-        for (e, &l) in r.train_lengths.iter().enumerate() {
-            ep.append_value(e as u32);
-            ret.append_value(l as f64);
-            len.append_value(l);
-        }
+        append_episodes(&r.train_lengths, &mut ep, &mut ret, &mut len);
     }
     let mut cols: Vec<ArrayRef> = vec![Arc::new(run_id.finish())];
     cols.extend(axes.finish());
