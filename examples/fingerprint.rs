@@ -29,8 +29,7 @@ fn main() {
     };
     let (mut train_steps, mut test_steps) = (0u64, 0u64);
     let (mut train_s, mut test_s) = (0f64, 0f64);
-    // Lane occupancy of training: real transitions / lane-steps computed (a pack steps all
-    // its lanes until its longest episode ends).
+    // Lane occupancy of training: real transitions / lane-steps computed.
     let (mut lane_steps_train, mut alive_train) = (0u64, 0u64);
     let all: Vec<Agent> = (0..agents as u64)
         .map(|i| Agent {
@@ -47,11 +46,15 @@ fn main() {
             o.params.iter().for_each(|p| eat(p.to_bits()));
             train_steps += o.env_steps;
         }
-        for e in 0..outs[0].lengths.len() {
-            let lens: Vec<u64> = outs.iter().map(|o| o.lengths[e] as u64).collect();
-            lane_steps_train += 16 * lens.iter().max().unwrap();
-            alive_train += lens.iter().sum::<u64>();
-        }
+        // N = 1 trains on per-lane clocks (a lane starts its next episode as soon as its
+        // M-step is done), so the pack steps until its busiest lane has run all its
+        // episodes; lanes without an agent count as idle.
+        let per_lane: Vec<u64> = outs
+            .iter()
+            .map(|o| o.lengths.iter().map(|&v| v as u64).sum())
+            .collect();
+        lane_steps_train += 16 * per_lane.iter().max().unwrap();
+        alive_train += per_lane.iter().sum::<u64>();
         let params: Vec<Vec<f64>> = outs.iter().map(|o| o.params.clone()).collect();
         let seeds: Vec<u64> = chunk.iter().map(|a| a.seed).collect();
         let t0 = Instant::now();

@@ -14,10 +14,13 @@
 //! N = 1, K = 1 with SGD is exactly update (8) in its summed form
 //! θ ← θ + α·sign(β)·Σ_t e^{βR_t}∇log π(a_t|s_t) (`tests/em.rs` checks it to the bit).
 //!
-//! Layout: a *pack* of up to [`LANES`] agents runs in lockstep, one agent per lane, each
-//! with its own weights (lane-minor), its own β and seed, and its own random streams
-//! ([`crate::rng`]). Lanes never read each other's data, so a pack's results equal each
-//! agent run alone.
+//! Layout: a *pack* of up to [`LANES`] agents runs one agent per lane, each with its own
+//! weights (lane-minor), its own β and seed, and its own random streams ([`crate::rng`]).
+//! Lanes never read each other's data, so a pack's results equal each agent run alone.
+//! With N = 1 (the paper's protocol) lanes run on their own clocks: a lane whose episode
+//! ends does its M-step at once (vectorised along the hidden units) and starts its next
+//! episode while the others keep stepping; with N > 1 the pack's E-steps and M-steps run in
+//! lockstep. Both give the same bits (`tests/lanes.rs`).
 
 use crate::cartpole::{reset_state, Batch, LanePhysics};
 use crate::config::{Baseline, Reduce, RunConfig, Status, Weighting};
@@ -279,6 +282,28 @@ isa_dispatch! {
 #[inline(always)]
 fn train_pack_body<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<TrainOutcome> {
     assert!(!agents.is_empty() && agents.len() <= L);
+    if cfg.episodes_per_iter == 1 {
+        train_pack_lanes::<L>(cfg, agents)
+    } else {
+        train_pack_lockstep_body::<L>(cfg, agents)
+    }
+}
+
+/// The lockstep trainer (every lane waits for the pack's longest episode before the
+/// M-step), which `train_pack` uses for N > 1, on the portable path, for any N. Kept public
+/// so that tests can check the per-lane-clock trainer (N = 1) against it to the bit.
+#[doc(hidden)]
+pub fn train_pack_lockstep<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<TrainOutcome> {
+    train_pack_lockstep_body::<L>(cfg, agents)
+}
+
+/// Lockstep E-step and M-step for a pack (any N): see [`train_pack_body`].
+#[inline(always)]
+fn train_pack_lockstep_body<const L: usize>(
+    cfg: &RunConfig,
+    agents: &[Agent],
+) -> Vec<TrainOutcome> {
+    assert!(!agents.is_empty() && agents.len() <= L);
     let lane_agent: [Agent; L] = std::array::from_fn(|l| agents[l.min(agents.len() - 1)]);
     let lay = Layout::new(cfg.hidden as usize);
     let np = lay.n_params();
@@ -424,6 +449,439 @@ fn train_pack_body<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<Tra
                 Vec::new()
             } else {
                 policy::unpack_lane(&params, l)
+            },
+            env_steps: env_steps[l],
+        })
+        .collect()
+}
+
+/// Scratch of one lane's M-step in the single-agent, unit-major layout: parameters and
+/// gradient split into per-unit columns (j = 0..H contiguous), so that one step of one
+/// agent's backward pass is one fused loop over the hidden units, vectorised along j.
+struct LaneScratch<T> {
+    w1: [Vec<T>; 4],
+    b1: Vec<T>,
+    w20: Vec<T>,
+    w21: Vec<T>,
+    /// w21 − w20 (the same value the lane-minor kernel computes at every step).
+    dw: Vec<T>,
+    pre: Vec<T>,
+    gw: [Vec<T>; 4],
+    gb1: Vec<T>,
+    g20: Vec<T>,
+    g21: Vec<T>,
+    grad: Vec<[T; 1]>,
+    /// c_t per step (fixed-width kernel).
+    c: Vec<T>,
+}
+
+impl<T: Real> LaneScratch<T> {
+    fn new(lay: Layout) -> Self {
+        let h = lay.hidden;
+        let z = || vec![T::ZERO; h];
+        LaneScratch {
+            w1: [z(), z(), z(), z()],
+            b1: z(),
+            w20: z(),
+            w21: z(),
+            dw: z(),
+            pre: z(),
+            gw: [z(), z(), z(), z()],
+            gb1: z(),
+            g20: z(),
+            g21: z(),
+            grad: vec![[T::ZERO; 1]; lay.n_params()],
+            c: Vec::new(),
+        }
+    }
+}
+
+/// One agent's M-step (K gradient steps and optimiser steps) on its own episode: `obs`,
+/// `right`, `d0` (the rollout's logit differences, i.e. the forward pass under the current
+/// θ) and the E-step weights `w`, one per step. Returns whether the agent diverged.
+///
+/// Per parameter the operations and their order are exactly those of
+/// [`policy::forward`] / [`policy::accumulate_grad`] on that agent's lane (grad += term in
+/// step order, the same term expressions), only vectorised along the hidden units instead
+/// of along agents; so the result has the same bits as the lockstep M-step.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+fn lane_m_step<T: Real>(
+    lay: Layout,
+    cfg: &RunConfig,
+    sign: T,
+    p: &mut [[T; 1]],
+    opt: &mut Optimizer<T, 1>,
+    obs: &[[T; 4]],
+    right: &[bool],
+    d0: &[T],
+    w: &[T],
+    s: &mut LaneScratch<T>,
+) -> bool {
+    for m in 0..cfg.m_steps {
+        if lay.hidden == 16 {
+            lane_grad_fixed::<T, 16>(lay, m == 0, p, obs, right, d0, w, &mut s.c, &mut s.grad);
+        } else {
+            lane_grad(lay, m == 0, p, obs, right, d0, w, s);
+        }
+        let grad = &mut s.grad;
+        for g in grad.iter_mut() {
+            g[0] *= sign;
+        }
+        let lr = step_size(cfg.lr, cfg.schedule, cfg.lr_decay, opt.steps_taken());
+        opt.ascend(p, grad, lr);
+        if grad.iter().any(|g| !g[0].is_finite()) || p.iter().any(|v| !v[0].is_finite()) {
+            return true;
+        }
+    }
+    false
+}
+
+/// One agent's gradient Σ_t w_t ∇log π(a_t|s_t) (unsigned) into `s.grad`, any H: see
+/// [`lane_m_step`]. `first`: θ is the rollout's θ, so `d0` is the forward pass's d.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+fn lane_grad<T: Real>(
+    lay: Layout,
+    first: bool,
+    p: &[[T; 1]],
+    obs: &[[T; 4]],
+    right: &[bool],
+    d0: &[T],
+    w: &[T],
+    s: &mut LaneScratch<T>,
+) {
+    let h = lay.hidden;
+    {
+        for j in 0..h {
+            for i in 0..4 {
+                s.w1[i][j] = p[lay.w1(j, i)][0];
+            }
+            s.b1[j] = p[lay.b1(j)][0];
+            s.w20[j] = p[lay.w2(0, j)][0];
+            s.w21[j] = p[lay.w2(1, j)][0];
+            s.dw[j] = s.w21[j] - s.w20[j];
+            for i in 0..4 {
+                s.gw[i][j] = T::ZERO;
+            }
+            s.gb1[j] = T::ZERO;
+            s.g20[j] = T::ZERO;
+            s.g21[j] = T::ZERO;
+        }
+        let (b20, b21) = (p[lay.b2(0)][0], p[lay.b2(1)][0]);
+        let (mut gb20, mut gb21) = (T::ZERO, T::ZERO);
+        let LaneScratch {
+            w1,
+            b1,
+            w20,
+            w21,
+            dw,
+            pre,
+            gw,
+            gb1,
+            g20,
+            g21,
+            ..
+        } = &mut *s;
+        let (w10, w11, w12, w13) = (&w1[0][..h], &w1[1][..h], &w1[2][..h], &w1[3][..h]);
+        let (b1, w20, w21, dw, pre) = (&b1[..h], &w20[..h], &w21[..h], &dw[..h], &mut pre[..h]);
+        let [gw0, gw1, gw2, gw3] = gw;
+        let (gw0, gw1, gw2, gw3) = (&mut gw0[..h], &mut gw1[..h], &mut gw2[..h], &mut gw3[..h]);
+        let (gb1, g20, g21) = (&mut gb1[..h], &mut g20[..h], &mut g21[..h]);
+        for t in 0..obs.len() {
+            let o = obs[t];
+            for j in 0..h {
+                let mut a = b1[j];
+                a += w10[j] * o[0];
+                a += w11[j] * o[1];
+                a += w12[j] * o[2];
+                a += w13[j] * o[3];
+                pre[j] = a;
+            }
+            // First gradient step: θ is the rollout's θ, so d is the recorded one.
+            let d = if first {
+                d0[t]
+            } else {
+                let (mut z0, mut z1) = (b20, b21);
+                for j in 0..h {
+                    let hj = pre[j].max(T::ZERO);
+                    z0 += w20[j] * hj;
+                    z1 += w21[j] * hj;
+                }
+                z1 - z0
+            };
+            let g = if right[t] {
+                (-d).sigmoid()
+            } else {
+                -d.sigmoid()
+            };
+            let c = w[t] * g;
+            gb21 += c;
+            gb20 -= c;
+            for j in 0..h {
+                let pj = pre[j];
+                let on = pj > T::ZERO;
+                let hj = if on { pj } else { T::ZERO };
+                g21[j] += c * hj;
+                g20[j] -= c * hj;
+                let g = c * dw[j];
+                let dh = if on { g } else { T::ZERO };
+                gb1[j] += dh;
+                gw0[j] += dh * o[0];
+                gw1[j] += dh * o[1];
+                gw2[j] += dh * o[2];
+                gw3[j] += dh * o[3];
+            }
+        }
+        let grad = &mut s.grad;
+        for j in 0..h {
+            for i in 0..4 {
+                grad[lay.w1(j, i)][0] = s.gw[i][j];
+            }
+            grad[lay.b1(j)][0] = s.gb1[j];
+            grad[lay.w2(0, j)][0] = s.g20[j];
+            grad[lay.w2(1, j)][0] = s.g21[j];
+        }
+        grad[lay.b2(0)][0] = gb20;
+        grad[lay.b2(1)][0] = gb21;
+    }
+}
+
+/// [`lane_grad`] for a hidden width known at compile time: parameters and gradient
+/// accumulators live in registers for the whole episode, and for the first step the
+/// c_t = w_t·∂log π/∂d are computed for all steps up front (vectorised along t).
+/// Same operations per parameter and step as [`lane_grad`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+fn lane_grad_fixed<T: Real, const H: usize>(
+    lay: Layout,
+    first: bool,
+    p: &[[T; 1]],
+    obs: &[[T; 4]],
+    right: &[bool],
+    d0: &[T],
+    w: &[T],
+    c: &mut [T],
+    grad: &mut [[T; 1]],
+) {
+    debug_assert_eq!(lay.hidden, H);
+    let n = obs.len();
+    let (right, w, c) = (&right[..n], &w[..n], &mut c[..n]);
+    let mut w1 = [[T::ZERO; H]; 4];
+    let (mut b1, mut w20, mut w21, mut dw) =
+        ([T::ZERO; H], [T::ZERO; H], [T::ZERO; H], [T::ZERO; H]);
+    for j in 0..H {
+        for i in 0..4 {
+            w1[i][j] = p[lay.w1(j, i)][0];
+        }
+        b1[j] = p[lay.b1(j)][0];
+        w20[j] = p[lay.w2(0, j)][0];
+        w21[j] = p[lay.w2(1, j)][0];
+        dw[j] = w21[j] - w20[j];
+    }
+    let (b20, b21) = (p[lay.b2(0)][0], p[lay.b2(1)][0]);
+    if first {
+        let d0 = &d0[..n];
+        for t in 0..n {
+            let d = d0[t];
+            let g = if right[t] {
+                (-d).sigmoid()
+            } else {
+                -d.sigmoid()
+            };
+            c[t] = w[t] * g;
+        }
+    }
+    let mut gw = [[T::ZERO; H]; 4];
+    let (mut gb1, mut g20, mut g21) = ([T::ZERO; H], [T::ZERO; H], [T::ZERO; H]);
+    let (mut gb20, mut gb21) = (T::ZERO, T::ZERO);
+    for t in 0..n {
+        let o = obs[t];
+        let mut pre = [T::ZERO; H];
+        for j in 0..H {
+            let mut a = b1[j];
+            a += w1[0][j] * o[0];
+            a += w1[1][j] * o[1];
+            a += w1[2][j] * o[2];
+            a += w1[3][j] * o[3];
+            pre[j] = a;
+        }
+        let ct = if first {
+            c[t]
+        } else {
+            let (mut z0, mut z1) = (b20, b21);
+            for j in 0..H {
+                let hj = pre[j].max(T::ZERO);
+                z0 += w20[j] * hj;
+                z1 += w21[j] * hj;
+            }
+            let d = z1 - z0;
+            let g = if right[t] {
+                (-d).sigmoid()
+            } else {
+                -d.sigmoid()
+            };
+            w[t] * g
+        };
+        gb21 += ct;
+        gb20 -= ct;
+        for j in 0..H {
+            let pj = pre[j];
+            let on = pj > T::ZERO;
+            let hj = if on { pj } else { T::ZERO };
+            g21[j] += ct * hj;
+            g20[j] -= ct * hj;
+            let g = ct * dw[j];
+            let dh = if on { g } else { T::ZERO };
+            gb1[j] += dh;
+            gw[0][j] += dh * o[0];
+            gw[1][j] += dh * o[1];
+            gw[2][j] += dh * o[2];
+            gw[3][j] += dh * o[3];
+        }
+    }
+    for j in 0..H {
+        for i in 0..4 {
+            grad[lay.w1(j, i)][0] = gw[i][j];
+        }
+        grad[lay.b1(j)][0] = gb1[j];
+        grad[lay.w2(0, j)][0] = g20[j];
+        grad[lay.w2(1, j)][0] = g21[j];
+    }
+    grad[lay.b2(0)][0] = gb20;
+    grad[lay.b2(1)][0] = gb21;
+}
+
+/// [`train_pack_body`] for N = 1 with per-lane clocks: every lane runs its own agent's
+/// episodes back to back; when lane l's episode ends, lane l does its E-step weights, its
+/// M-step ([`lane_m_step`]) and its optimiser step at once and starts its next episode,
+/// while the other lanes keep stepping. Each agent goes through the same sequence of
+/// operations as in the lockstep loop (its episode k draws from its stream (seed, train, k)
+/// with θ^k), so the results are the same bits; lanes just stop waiting for the pack's
+/// longest episode. A lane whose agent diverged stops (nothing it would compute later is
+/// reported), and lanes beyond `agents.len()` never run.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+fn train_pack_lanes<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<TrainOutcome> {
+    let n = agents.len();
+    let lane_agent: [Agent; L] = std::array::from_fn(|l| agents[l.min(n - 1)]);
+    let lay = Layout::new(cfg.hidden as usize);
+    let np = lay.n_params();
+    let inits: [Vec<f64>; L] = std::array::from_fn(|l| initial_params(cfg, lane_agent[l].seed));
+    let mut params: Vec<[f32; L]> = policy::pack(&inits);
+    let adam = AdamParams {
+        beta1: cfg.adam_beta1,
+        beta2: cfg.adam_beta2,
+        eps: cfg.adam_eps,
+    };
+    let mut lane_params: Vec<Vec<[f32; 1]>> = (0..n)
+        .map(|l| inits[l].iter().map(|&v| [v as f32]).collect())
+        .collect();
+    let mut opts: Vec<Optimizer<f32, 1>> = (0..n)
+        .map(|_| Optimizer::new(cfg.optimizer, adam, np))
+        .collect();
+    let mut scratch = LaneScratch::<f32>::new(lay);
+    scratch.c = vec![0.0; cfg.max_steps as usize];
+    let phys = LanePhysics::<f32>::new(&cfg.train_model);
+    let t_max = cfg.max_steps as usize;
+    let iters = cfg.iterations() as usize;
+    let mut obs_buf = vec![[0.0f32; 4]; L * t_max];
+    let mut right_buf = vec![false; L * t_max];
+    let mut d_buf = vec![0.0f32; L * t_max];
+    let mut w_buf = vec![0.0f32; t_max];
+    let mut pre = vec![[0.0f32; L]; lay.hidden];
+    let mut lengths: Vec<Vec<u32>> = (0..n).map(|_| Vec::with_capacity(iters)).collect();
+    let mut diverged = vec![false; n];
+    let mut env_steps = vec![0u64; n];
+    let signs: [f32; L] = std::array::from_fn(|l| direction_sign(lane_agent[l].beta) as f32);
+
+    let mut b = Batch::<f32, L>::default();
+    let mut rngs: [Stream; L] =
+        std::array::from_fn(|l| stream(lane_agent[l].seed, Purpose::Train, 0));
+    let mut episode = [0usize; L];
+    if iters > 0 {
+        for (l, rng) in rngs.iter_mut().enumerate().take(n) {
+            b.reset_lane(l, &reset_state(rng));
+        }
+    }
+    while b.any_alive() {
+        let obs = [b.x, b.x_dot, b.theta, b.theta_dot];
+        let d = policy::forward(lay, &params, &obs, &mut pre);
+        let right = choose_actions(&d, &mut rngs, false);
+        for l in 0..L {
+            if b.alive[l] {
+                let at = l * t_max + b.steps[l] as usize;
+                obs_buf[at] = [obs[0][l], obs[1][l], obs[2][l], obs[3][l]];
+                right_buf[at] = right[l];
+                d_buf[at] = d[l];
+            }
+        }
+        let was_alive = b.alive;
+        b.step(&right, &phys, cfg.max_steps);
+        for l in 0..n {
+            if !was_alive[l] || b.alive[l] {
+                continue;
+            }
+            // ---- Lane l's episode k ended: E-step weights, M-step, next episode.
+            let len = b.steps[l] as usize;
+            let rtg = [reward_to_go(len, cfg.gamma)];
+            let w = step_weights(
+                &rtg,
+                lane_agent[l].beta,
+                cfg.weighting,
+                cfg.normalize,
+                cfg.baseline,
+            );
+            let red = match cfg.reduce {
+                Reduce::Sum => 1.0,
+                Reduce::Mean => 1.0 / len.max(1) as f64,
+            };
+            for t in 0..len {
+                w_buf[t] = (w[0][t] * red) as f32;
+            }
+            lengths[l].push(len as u32);
+            env_steps[l] += len as u64;
+            let finite = w[0].iter().all(|v| v.is_finite());
+            let base = l * t_max;
+            let div = !finite
+                || lane_m_step(
+                    lay,
+                    cfg,
+                    signs[l],
+                    &mut lane_params[l],
+                    &mut opts[l],
+                    &obs_buf[base..base + len],
+                    &right_buf[base..base + len],
+                    &d_buf[base..base + len],
+                    &w_buf[..len],
+                    &mut scratch,
+                );
+            if div {
+                diverged[l] = true;
+                continue;
+            }
+            for (pp, v) in params.iter_mut().zip(&lane_params[l]) {
+                pp[l] = v[0];
+            }
+            episode[l] += 1;
+            if episode[l] < iters {
+                rngs[l] = stream(lane_agent[l].seed, Purpose::Train, episode[l] as u64);
+                b.reset_lane(l, &reset_state(&mut rngs[l]));
+            }
+        }
+    }
+    (0..n)
+        .map(|l| TrainOutcome {
+            lengths: std::mem::take(&mut lengths[l]),
+            status: if diverged[l] {
+                Status::Diverged
+            } else {
+                Status::Ok
+            },
+            params: if diverged[l] {
+                Vec::new()
+            } else {
+                lane_params[l].iter().map(|v| v[0].to_f64()).collect()
             },
             env_steps: env_steps[l],
         })
