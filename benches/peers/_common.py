@@ -142,3 +142,30 @@ def emit(args, peer: str, *, train_s: float, test_s: float, env_steps: int,
 
 def log(*a):
     print(*a, file=sys.stderr, flush=True)
+
+
+def run_agents(args, peer: str, run_agent, *, threads: int, versions_: dict):
+    """Run args.agents agents one after another, log each, and emit the JSON line.
+
+    `run_agent(seed)` returns ((train_s, test_s, train_cpu_s, test_cpu_s), train_returns,
+    test_returns).
+    """
+    import numpy as np
+
+    train_s = test_s = train_cpu = test_cpu = 0.0
+    steps = 0
+    last100, test_mean = [], []
+    for a in range(args.agents):
+        (tr, te, ctr, cte), train_ret, test_ret = run_agent(args.seed + a)
+        train_s += tr
+        test_s += te
+        train_cpu += ctr
+        test_cpu += cte
+        steps += sum(train_ret) + sum(test_ret)
+        last100.append(float(np.mean(train_ret[-100:])))
+        test_mean.append(float(np.mean(test_ret)) if test_ret else float("nan"))
+        log(f"{peer} agent {a}: train {tr:.2f}s test {te:.2f}s "
+            f"last100 {last100[-1]:.1f} test {test_mean[-1]:.1f}")
+    emit(args, peer, train_s=train_s, test_s=test_s, env_steps=steps,
+         train_returns_last100=float(np.mean(last100)), test_return=float(np.mean(test_mean)),
+         train_cpu_s=train_cpu, test_cpu_s=test_cpu, threads=threads, versions_=versions_)

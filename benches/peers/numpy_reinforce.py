@@ -149,25 +149,7 @@ def main():
     global args
     p = C.parser(__doc__.splitlines()[1], default_agents=1)
     args = C.finish_args(p, p.parse_args())
-    train_s = test_s = train_cpu = test_cpu = 0.0
-    steps = 0
-    last100, test_mean = [], []
-    for a in range(args.agents):
-        (tr, te, ctr, cte), train_ret, test_ret = run_agent(args.seed + a)
-        train_s += tr
-        test_s += te
-        train_cpu += ctr
-        test_cpu += cte
-        steps += sum(train_ret) + sum(test_ret)
-        last100.append(float(np.mean(train_ret[-100:])))
-        test_mean.append(float(np.mean(test_ret)) if test_ret else float("nan"))
-        C.log(f"numpy_reinforce agent {a}: train {tr:.2f}s test {te:.2f}s "
-              f"last100 {last100[-1]:.1f} test {test_mean[-1]:.1f}")
-
-    C.emit(args, "numpy_reinforce", train_s=train_s, test_s=test_s, env_steps=steps,
-           train_returns_last100=float(np.mean(last100)), test_return=float(np.mean(test_mean)),
-           train_cpu_s=train_cpu, test_cpu_s=test_cpu,
-           threads=1, versions_=C.versions("numpy"))
+    C.run_agents(args, "numpy_reinforce", run_agent, threads=1, versions_=C.versions("numpy"))
 
 
 if __name__ == "__main__":

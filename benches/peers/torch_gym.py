@@ -107,22 +107,5 @@ def run_agent(seed):
     return (t1 - t0, t2 - t1, c1 - c0, c2 - c1), train_returns, test_returns
 
 
-train_s = test_s = train_cpu = test_cpu = 0.0
-steps = 0
-last100, test_mean = [], []
-for a in range(args.agents):
-    (tr, te, ctr, cte), train_ret, test_ret = run_agent(args.seed + a)
-    train_s += tr
-    test_s += te
-    train_cpu += ctr
-    test_cpu += cte
-    steps += sum(train_ret) + sum(test_ret)
-    last100.append(float(np.mean(train_ret[-100:])))
-    test_mean.append(float(np.mean(test_ret)) if test_ret else float("nan"))
-    C.log(f"torch_gym agent {a}: train {tr:.2f}s test {te:.2f}s "
-          f"last100 {last100[-1]:.1f} test {test_mean[-1]:.1f}")
-
-C.emit(args, "torch_gym", train_s=train_s, test_s=test_s, env_steps=steps,
-       train_returns_last100=float(np.mean(last100)), test_return=float(np.mean(test_mean)),
-       train_cpu_s=train_cpu, test_cpu_s=test_cpu,
-       threads=args.threads, versions_=C.versions("torch", "gymnasium", "numpy"))
+C.run_agents(args, "torch_gym", run_agent, threads=args.threads,
+             versions_=C.versions("torch", "gymnasium", "numpy"))

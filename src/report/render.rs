@@ -94,36 +94,25 @@ impl Facet {
 
     /// Compact form for figure titles: `baseline = none, model 1 (L = 1)`.
     fn short(&self, models: &[ModelInfo]) -> String {
-        let mut parts: Vec<String> = self
-            .axes
-            .iter()
-            .map(|(a, v)| format!("{a} = {v}"))
-            .collect();
-        if let Some(m) = self.model {
-            match models.iter().find(|x| x.index == m) {
-                Some(info) => {
-                    parts.push(format!("model {m} (L = {})", table::fmt_plain(info.length)))
-                }
-                None => parts.push(format!("model {m}")),
-            }
-        }
-        parts.join(", ")
+        self.label(models, |m, l| format!("model {m} (L = {l})"))
     }
 
     fn describe(&self, models: &[ModelInfo]) -> String {
+        self.label(models, |m, l| format!("model {m} (pole half-length {l})"))
+    }
+
+    /// `axis = value, …` plus the test model, named by `model(index, pole length)`.
+    fn label(&self, models: &[ModelInfo], model: impl Fn(u32, String) -> String) -> String {
         let mut parts: Vec<String> = self
             .axes
             .iter()
             .map(|(a, v)| format!("{a} = {v}"))
             .collect();
         if let Some(m) = self.model {
-            match models.iter().find(|x| x.index == m) {
-                Some(info) => parts.push(format!(
-                    "model {m} (pole half-length {})",
-                    table::fmt_plain(info.length)
-                )),
-                None => parts.push(format!("model {m}")),
-            }
+            parts.push(match models.iter().find(|x| x.index == m) {
+                Some(info) => model(m, table::fmt_plain(info.length)),
+                None => format!("model {m}"),
+            });
         }
         parts.join(", ")
     }
