@@ -1,22 +1,28 @@
-//! Command-line interface: `rsem run | grid | status | report`.
+//! Command-line interface: `rsem run | grid | status | report | diff`.
 //!
-//! Exit status: 0 done, 1 failure while running (I/O, a full disk…), 2 bad input (a grid
-//! or option that does not validate; nothing is run or written), 3 `status` found the
-//! dataset incomplete or inconsistent, 130 stopped by Ctrl-C (finished runs committed).
+//! Exit status: 0 done, 1 failure while running (I/O, a full disk, a dataset replaced by
+//! another process, a part that fails its checksum in `report`/`diff`…), 2 bad input or a
+//! refusal before anything is written (a grid or option that does not validate, `--force`
+//! on a directory that is not an rsem dataset or that a live rsem process is using, a DIR
+//! that is not a dataset), 3 `status` found the dataset incomplete, inconsistent or
+//! corrupt, or `diff` found differences, 130 stopped by Ctrl-C (finished runs committed).
+//!
+//! Everything printed on stdout goes through [`say`]: a closed stdout (`| head -1`,
+//! `> /dev/full`) ends the output quietly instead of panicking.
 
 use crate::grid::{parse_shard, Grid, GridError};
 use crate::report::{run_report, ReportOptions};
-use crate::store::read_manifest;
+use crate::store::{read_grid_yaml, read_manifest, verify_parts, Completeness, Refused};
 use crate::sweep::{run_sweep, Progress, SweepOptions};
 use clap::{Parser, Subcommand};
-use std::io::IsTerminal;
+use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 const RUN_EXAMPLES: &str = "\
 Examples:
-  rsem run                                   # the paper sweep (built in) into results/paper
+  rsem run                                   # the paper sweep (built in) into out/paper
   rsem run experiments/smoke.yaml --threads 2
   rsem run grid.yaml --out /scratch/d --shard 3/16   # one of 16 shards (e.g. a SLURM array task)
   rsem run grid.yaml --out d                 # again: resumes, skipping committed runs";
@@ -39,7 +45,7 @@ pub enum Cmd {
     Run {
         /// Grid YAML; the built-in paper grid (experiments/paper.yaml) if omitted.
         grid: Option<PathBuf>,
-        /// Output directory [default: results/GRID_NAME].
+        /// Output directory [default: out/GRID_NAME].
         #[arg(long)]
         out: Option<PathBuf>,
         /// Worker threads [default: all cores].
@@ -48,7 +54,9 @@ pub enum Cmd {
         /// Run only shard I of N (runs with run_id % N == I), e.g. 0/4.
         #[arg(long, value_name = "I/N")]
         shard: Option<String>,
-        /// Delete the dataset in --out (of this grid or another) and start afresh.
+        /// Delete the dataset in --out (of this grid or another) and start afresh. Refused
+        /// (exit 2) if --out is neither an rsem dataset nor empty, or a live rsem process
+        /// is using it.
         #[arg(long)]
         force: bool,
         /// No progress output.
@@ -68,6 +76,17 @@ pub enum Cmd {
         dir: PathBuf,
         /// The grid the dataset should hold [default: DIR/grid.yaml].
         grid: Option<PathBuf>,
+    },
+    /// Do two datasets hold the same rows, value for value (all three tables, rows matched
+    /// by key, `wall_s` ignored)? Exit 0 equal, 3 different (the first differences are
+    /// printed), 2 a DIR that is not a dataset.
+    #[command(after_help = "Example:\n  rsem diff out/paper results/paper")]
+    Diff {
+        dir_a: PathBuf,
+        dir_b: PathBuf,
+        /// How many differences to print.
+        #[arg(long, default_value_t = 10)]
+        max: usize,
     },
     /// Tail statistics with bootstrap CIs, tables and figures into DIR/report/.
     #[command(
@@ -110,9 +129,35 @@ fn bad_input(msg: impl ToString) -> Failure {
 
 fn failure(e: anyhow::Error) -> Failure {
     Failure {
-        code: 1,
+        code: if e.downcast_ref::<Refused>().is_some() {
+            2
+        } else {
+            1
+        },
         msg: format!("{e:#}"),
     }
+}
+
+static STDOUT_CLOSED: AtomicBool = AtomicBool::new(false);
+
+/// Print a line on stdout. If stdout is closed or full (EPIPE, ENOSPC: `| head -1`,
+/// `> /dev/full`), stop printing quietly; the command still ends with its usual status.
+fn say(args: std::fmt::Arguments) {
+    if STDOUT_CLOSED.load(Ordering::Relaxed) {
+        return;
+    }
+    let mut out = std::io::stdout().lock();
+    if out
+        .write_fmt(args)
+        .and_then(|_| out.write_all(b"\n"))
+        .is_err()
+    {
+        STDOUT_CLOSED.store(true, Ordering::Relaxed);
+    }
+}
+
+macro_rules! say {
+    ($($t:tt)*) => { say(format_args!($($t)*)) };
 }
 
 fn load_grid(path: Option<&Path>) -> Result<Grid, GridError> {
@@ -142,7 +187,7 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             if threads == Some(0) {
                 return Err(bad_input("--threads 0: need at least one thread"));
             }
-            let out = out.unwrap_or_else(|| PathBuf::from("results").join(&grid.name));
+            let out = out.unwrap_or_else(|| PathBuf::from("out").join(&grid.name));
             let mut opts = SweepOptions::new(out.clone());
             if let Some(t) = threads {
                 opts.threads = t;
@@ -191,19 +236,19 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
         }
         Cmd::Grid { grid } => {
             let g = load_grid(grid.as_deref()).map_err(bad_input)?;
-            println!("grid `{}`: {} runs", g.name, g.n_runs());
+            say!("grid `{}`: {} runs", g.name, g.n_runs());
             for (k, v) in &g.axes {
                 let vals: Vec<String> = v.iter().map(|x| x.to_string()).collect();
-                println!("  {k}: {} values [{}]", v.len(), vals.join(", "));
+                say!("  {k}: {} values [{}]", v.len(), vals.join(", "));
             }
             let s = &g.seeds;
             let contiguous = s.windows(2).all(|w| w[1] == w[0] + 1);
             if contiguous && s.len() > 3 {
-                println!("  seeds: {} values [{}..{}]", s.len(), s[0], s[s.len() - 1]);
+                say!("  seeds: {} values [{}..{}]", s.len(), s[0], s[s.len() - 1]);
             } else {
-                println!("  seeds: {} values {:?}", s.len(), s);
+                say!("  seeds: {} values {:?}", s.len(), s);
             }
-            println!(
+            say!(
                 "  test: {} episodes × {} model(s), {}",
                 g.base.test_episodes,
                 g.base.test_models.len(),
@@ -216,6 +261,35 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             Ok(0)
         }
         Cmd::Status { dir, grid } => status(&dir, grid.as_deref()),
+        Cmd::Diff { dir_a, dir_b, max } => {
+            let d = crate::store::diff::diff(&dir_a, &dir_b, max).map_err(failure)?;
+            for l in &d.first {
+                say!("{l}");
+            }
+            if d.n_diffs > d.first.len() {
+                say!("… {} more differences", d.n_diffs - d.first.len());
+            }
+            for l in &d.summary {
+                say!("{l}");
+            }
+            let what = "(wall_s and dataset ids ignored)";
+            if d.n_diffs == 0 {
+                say!(
+                    "equal: {} and {} hold the same rows {what}",
+                    dir_a.display(),
+                    dir_b.display()
+                );
+                Ok(0)
+            } else {
+                say!(
+                    "DIFFERENT: {} differences between {} and {} {what}",
+                    d.n_diffs,
+                    dir_a.display(),
+                    dir_b.display()
+                );
+                Ok(3)
+            }
+        }
         Cmd::Report {
             dir,
             sigma,
@@ -247,21 +321,20 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
     }
 }
 
-/// `rsem status`: committed, missing and duplicated runs; exit 0 only if complete.
+/// `rsem status`: committed, missing, duplicated and corrupt runs; exit 0 only if complete.
 fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
     let own = dir.join("grid.yaml");
-    if !own.exists() {
+    let Some((id, stored)) = read_grid_yaml(dir).map_err(bad_input)? else {
         return Err(bad_input(format!(
             "{} is not an rsem dataset (no {})",
             dir.display(),
             own.display()
         )));
-    }
-    let stored = Grid::load(&own).map_err(bad_input)?;
+    };
     if let Some(p) = grid_path {
         let g = Grid::load(p).map_err(bad_input)?;
-        if g.resolved_yaml() != stored.resolved_yaml() {
-            println!(
+        if g != stored {
+            say!(
                 "MISMATCH: {} holds grid `{}`, which differs from {}",
                 dir.display(),
                 stored.name,
@@ -271,31 +344,21 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
         }
     }
     let entries = read_manifest(dir).map_err(failure)?;
-    let mut count = std::collections::BTreeMap::<u64, u32>::new();
-    let mut shard_ns = std::collections::BTreeSet::new();
-    for e in &entries {
-        for &id in &e.run_ids {
-            *count.entry(id).or_insert(0) += 1;
-        }
-        if let Some((_, n)) = e.shard.split_once('/') {
-            if let Ok(n) = n.parse::<u64>() {
-                shard_ns.insert(n);
-            }
-        }
-    }
-    let total = stored.n_runs();
-    let missing: Vec<u64> = (0..total).filter(|id| !count.contains_key(id)).collect();
-    let dups: Vec<(u64, u32)> = count
+    let c = Completeness::of(&stored, &entries);
+    let total = c.total;
+    let missing = &c.missing;
+    let dups: Vec<(u64, u32)> = c
+        .count
         .iter()
-        .filter(|(_, &c)| c > 1)
-        .map(|(&i, &c)| (i, c))
+        .filter(|(_, &n)| n > 1)
+        .map(|(&i, &n)| (i, n))
         .collect();
-    let unknown: Vec<u64> = count.keys().copied().filter(|&id| id >= total).collect();
-    println!(
+    let unknown: Vec<u64> = c.count.keys().copied().filter(|&id| id >= total).collect();
+    say!(
         "dataset {} (grid `{}`): {} of {} runs committed in {} parts",
         dir.display(),
         stored.name,
-        count.len() - unknown.len(),
+        c.count.len() - unknown.len(),
         total,
         entries.len()
     );
@@ -303,37 +366,73 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
         .map(|p| p.display().to_string())
         .unwrap_or_else(|| own.display().to_string());
     if !missing.is_empty() {
-        println!("missing: {} runs: {}", missing.len(), id_ranges(&missing));
-        for n in &shard_ns {
-            let mut by_shard = std::collections::BTreeMap::<u64, usize>::new();
-            for id in &missing {
-                *by_shard.entry(id % n).or_insert(0) += 1;
-            }
+        say!("missing: {} runs: {}", missing.len(), id_ranges(missing));
+        for &n in &c.shard_ns {
+            let by_shard = c.missing_by_shard(n);
             let parts: Vec<String> = by_shard
                 .iter()
                 .map(|(i, c)| format!("{i}/{n}: {c}"))
                 .collect();
-            println!("missing by shard (of {n}): {}", parts.join(", "));
+            say!("missing by shard (of {n}): {}", parts.join(", "));
             for i in by_shard.keys() {
-                println!(
+                say!(
                     "  rsem run {grid_arg} --out {} --shard {i}/{n}",
                     dir.display()
                 );
             }
         }
-        println!("to complete: rsem run {grid_arg} --out {}", dir.display());
+        say!("to complete: rsem run {grid_arg} --out {}", dir.display());
     }
     if !dups.is_empty() {
-        println!(
+        say!(
             "DUPLICATED: {} runs appear more than once: {:?}",
             dups.len(),
             dups
         );
     }
     if !unknown.is_empty() {
-        println!(
+        say!(
             "INCONSISTENT: run ids outside the grid: {}",
             id_ranges(&unknown)
+        );
+    }
+    // Entries committed to another dataset that once lived in DIR (only a process that
+    // predates the identity check could write them).
+    let foreign: Vec<&str> = entries
+        .iter()
+        .filter(|e| id.is_some() && e.dataset_id.is_some() && e.dataset_id != id)
+        .map(|e| e.part.as_str())
+        .collect();
+    if !foreign.is_empty() {
+        say!(
+            "FOREIGN: {} parts were committed to another dataset (dataset_id differs from {}): {}",
+            foreign.len(),
+            own.display(),
+            foreign.join(", ")
+        );
+    }
+    let (bad, unverifiable) = verify_parts(dir, &entries);
+    for b in &bad {
+        let mut ids = b.run_ids.clone();
+        ids.sort_unstable();
+        say!(
+            "CORRUPT: part {} (runs {}): {}",
+            b.part,
+            id_ranges(&ids),
+            b.problems.join("; ")
+        );
+    }
+    if !bad.is_empty() {
+        say!(
+            "corrupt parts: `rsem run {grid_arg} --out {}` moves them to {} and runs their runs again",
+            dir.display(),
+            dir.join("quarantine").display()
+        );
+    }
+    if unverifiable > 0 {
+        say!(
+            "unverifiable: {unverifiable} parts have no checksums (committed by an rsem before \
+             checksums); only their presence was checked"
         );
     }
     // Part files no manifest entry names: left by a crash between the renames of a commit.
@@ -356,7 +455,7 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
         }
     }
     if !orphans.is_empty() {
-        println!(
+        say!(
             "UNCOMMITTED: {} part files without a manifest entry (a crash mid-commit; \
              `rsem run {grid_arg} --out {}` removes them): {}",
             orphans.len(),
@@ -364,8 +463,22 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
             orphans.join(", ")
         );
     }
-    let ok = missing.is_empty() && dups.is_empty() && unknown.is_empty() && orphans.is_empty();
-    println!("{}", if ok { "complete" } else { "incomplete" });
+    let mut ok = missing.is_empty()
+        && dups.is_empty()
+        && unknown.is_empty()
+        && orphans.is_empty()
+        && bad.is_empty()
+        && foreign.is_empty();
+    let single = dir.join("runs.parquet");
+    if ok && !single.is_file() {
+        say!(
+            "MISSING: {} (written when the last run commits; `rsem run {grid_arg} --out {}` writes it)",
+            single.display(),
+            dir.display()
+        );
+        ok = false;
+    }
+    say!("{}", if ok { "complete" } else { "incomplete" });
     Ok(if ok { 0 } else { 3 })
 }
 

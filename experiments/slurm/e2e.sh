@@ -13,8 +13,8 @@
 #           `sbatch --array=2 ... 4` completes the dataset, skipping what task 2 had
 #           committed; status complete, no duplicates, == a local run.
 #
-# Needs root (the cluster runs its daemons as root) and python3 with polars (installed from
-# experiments/requirements.txt if missing). The cluster is always stopped on exit.
+# Needs root (the cluster runs its daemons as root). Datasets are compared with `rsem diff`
+# (all three tables, value for value). The cluster is always stopped on exit.
 # Exit status: 0 all checks passed; 1 a check or the set-up failed; 2 usage;
 # 3 skipped: SLURM packages unavailable on this machine.
 # The work dir (/tmp/rsem-e2e.*) is removed when everything passed, kept otherwise.
@@ -23,7 +23,6 @@ set -uo pipefail
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 repo=$(cd "$here/../.." && pwd)
 cluster="$here/ci-cluster.sh"
-compare="$here/compare_datasets.py"
 sbatch_script="$here/sweep.sbatch"
 WAIT_S=${RSEM_E2E_WAIT:-300}
 
@@ -72,13 +71,6 @@ cleanup() {
 }
 trap cleanup EXIT
 trap 'echo "e2e: interrupted" >&2; exit 130' INT TERM
-
-# --- python side -------------------------------------------------------------
-if ! python3 -c 'import polars' 2>/dev/null; then
-  pin=$(grep -E '^polars([=<>~ ]|$)' "$repo/experiments/requirements.txt" 2>/dev/null || echo polars)
-  log "polars missing: pip install $pin"
-  python3 -m pip install -q --disable-pip-version-check "$pin" || { echo "e2e: cannot install polars" >&2; exit 1; }
-fi
 
 # --- cluster -----------------------------------------------------------------
 log "starting the cluster (ci-cluster.sh up)"
@@ -139,7 +131,7 @@ status_of() {
   printf '%s\n' "$status_out" | sed 's/^/  status| /'
 }
 no_dups() { ! grep -q -e DUPLICATED -e INCONSISTENT <<<"$status_out"; }
-same_data() { python3 "$compare" "$1" "$2"; }
+same_data() { "$rsem" diff "$1" "$2"; }
 all_completed() { # all_completed JOB TASKS...
   local j=$1 got want; shift
   got=$(states "$j" | awk '{ print $1, $2, $3 }')

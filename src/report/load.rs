@@ -660,6 +660,23 @@ pub fn load(dir: &Path) -> Result<Dataset> {
         );
     }
     let committed = committed_parts(dir)?;
+    if committed.is_some() {
+        // Never compute statistics from a part that is not what was committed.
+        let entries = crate::store::read_manifest(dir)?;
+        let (bad, _) = crate::store::verify_parts(dir, &entries);
+        if !bad.is_empty() {
+            let lines: Vec<String> = bad.iter().flat_map(|b| b.problems.clone()).collect();
+            bail!(
+                "{}: {} committed part(s) fail verification: {}; `rsem run {} --out {}` moves \
+                 them to quarantine/ and runs their runs again",
+                dir.display(),
+                bad.len(),
+                lines.join("; "),
+                dir.join("grid.yaml").display(),
+                dir.display()
+            );
+        }
+    }
     let mut orphans = 0usize;
     let test_files = part_files(&test_dir, &committed, &mut orphans)?;
     if test_files.is_empty() {

@@ -123,7 +123,7 @@ pub mod render;
 pub mod stats;
 pub mod table;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 
@@ -237,6 +237,39 @@ fn header(opts: &ReportOptions, grouping: &table::Grouping, s: &ReportSummary) -
 /// Run `rsem report`: load `opts.dir`, compute the statistics, write
 /// `DIR/report/{report.md, summary.csv, summary.json, fig-*.png, fig-*.svg}`
 /// and print the table (unless `opts.quiet`).
+/// "dataset incomplete: …" when `DIR/grid.yaml` and `DIR/manifest/` say runs are missing
+/// (the report still covers the committed ones).
+fn incomplete_warning(dir: &Path) -> Option<String> {
+    if !dir.join("manifest").is_dir() {
+        return None;
+    }
+    let (_, grid) = crate::store::read_grid_yaml(dir).ok()??;
+    let entries = crate::store::read_manifest(dir).ok()?;
+    let c = crate::store::Completeness::of(&grid, &entries);
+    if c.missing.is_empty() {
+        return None;
+    }
+    let mut by = String::new();
+    for &n in &c.shard_ns {
+        let parts: Vec<String> = c
+            .missing_by_shard(n)
+            .iter()
+            .map(|(i, k)| format!("{i}/{n}: {k}"))
+            .collect();
+        by.push_str(&format!(
+            "; missing by shard (of {n}): {}",
+            parts.join(", ")
+        ));
+    }
+    Some(format!(
+        "dataset incomplete: {} of {} runs not committed yet{by}; this report covers the \
+         committed runs only (`rsem status {}` says how to complete it)",
+        c.missing.len(),
+        c.total,
+        dir.display()
+    ))
+}
+
 pub fn run_report(opts: &ReportOptions) -> Result<ReportSummary> {
     validate(opts)?;
     let ds = load::load(&opts.dir)?;
@@ -268,6 +301,9 @@ pub fn run_report(opts: &ReportOptions) -> Result<ReportSummary> {
                 .collect::<Vec<_>>()
                 .join(", ")
         ));
+    }
+    if let Some(w) = incomplete_warning(&opts.dir) {
+        warnings.push(w);
     }
     if ds.orphan_parts > 0 {
         warnings.push(format!(
@@ -351,7 +387,8 @@ pub fn run_report(opts: &ReportOptions) -> Result<ReportSummary> {
     write(&summary.report_md, &md)?;
 
     if !opts.quiet {
-        print!("{}", summary.table);
+        // A closed stdout (`| head`) is not an error of the report, which is on disk.
+        let _ = std::io::Write::write_all(&mut std::io::stdout(), summary.table.as_bytes());
         for w in &summary.warnings {
             eprintln!("warning: {w}");
         }

@@ -1,12 +1,18 @@
 //! The on-disk dataset: Parquet part files, committed atomically, safe under concurrency.
 //!
 //! Layout of `DIR`:
-//! - `grid.yaml` — the resolved grid; a later run into `DIR` must match it exactly;
+//! - `grid.yaml` — the dataset's identity (`dataset_id:`, a random 128-bit id created with
+//!   the dataset) and the resolved grid; a later run into `DIR` must hold the same grid
+//!   (compared as parsed grids, so formatting, comments and the id do not matter);
 //! - `test_returns/<part>.parquet`, `train_curves/<part>.parquet`, `runs/<part>.parquet` —
 //!   the three tables, flat directories, β and seed as typed columns inside the files;
-//! - `manifest/<part>.json` — the commit record of a part: which runs it holds;
+//! - `manifest/<part>.json` — the commit record of a part: which runs it holds, the dataset
+//!   id it was committed to, and the size and XXH64 checksum of each of its three files;
 //! - `runs.parquet` — all `runs/` rows in one file, written when the dataset is complete;
-//! - `.tmp/` — where files are written before they are renamed into place.
+//! - `.tmp/` — where files are written before they are renamed into place;
+//! - `quarantine/` — parts that failed verification on resume (moved aside, runs re-run);
+//! - `.lock` (commit lock) and `.inuse` (held shared by every `rsem run` on `DIR` for its
+//!   whole life, so `--force` can tell that a live process is using `DIR`).
 //!
 //! A commit happens under an exclusive lock on `DIR/.lock` (an OS file lock, so it is
 //! released if the process dies, even by `kill -9`): re-read the manifest, drop runs
@@ -15,7 +21,14 @@
 //! point. Parts without a manifest entry (a crash between renames) are orphans, deleted
 //! under the lock by the next process. So concurrent shards, overlapping requeued SLURM
 //! tasks and resumed runs never lose or duplicate a run, and no reader sees a half file.
+//!
+//! Every commit first checks, under the lock, that `grid.yaml` still carries the id this
+//! process opened: a dataset deleted and recreated (or replaced) meanwhile is never
+//! written into. Parts are verified against their recorded size and checksum by `rsem
+//! status`, by `rsem report` and `rsem diff` (which refuse bad parts) and on resume (which
+//! quarantines them and re-runs their runs), so a flipped bit cannot pass unnoticed.
 
+pub mod diff;
 pub mod schema;
 
 use crate::grid::Grid;
@@ -40,17 +53,247 @@ pub const TABLES: [&str; 3] = ["test_returns", "train_curves", "runs"];
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ManifestEntry {
     pub part: String,
+    #[serde(default)]
     pub run_ids: Vec<u64>,
     /// Which `--shard` wrote it ("all" without sharding).
+    #[serde(default)]
     pub shard: String,
+    #[serde(default)]
     pub rsem_version: String,
+    /// The `dataset_id` of `grid.yaml` when the part was committed (absent in entries
+    /// written before datasets had ids).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dataset_id: Option<String>,
+    /// Size and checksum of the part's file in each table, by table name (empty in
+    /// entries written before checksums: such parts are "unverifiable").
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub files: BTreeMap<String, PartFile>,
 }
+
+/// What a committed part file must be.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PartFile {
+    pub bytes: u64,
+    /// XXH64 (seed 0) of the whole file, 16 hex digits.
+    pub xxh64: String,
+}
+
+/// A refusal before anything was written (exit status 2): a `--force` that would
+/// delete what is not an rsem dataset, or a dataset another live process is using.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct Refused(pub String);
 
 /// An open dataset directory.
 pub struct Dataset {
     dir: PathBuf,
     grid: Grid,
     grid_json: String,
+    /// `dataset_id` of `grid.yaml` as opened (`None` for datasets made before ids).
+    id: Option<String>,
+    /// Shared lock on `DIR/.inuse`, held while this process uses the dataset.
+    _inuse: File,
+}
+
+/// Names rsem creates inside a dataset directory.
+const OWN_NAMES: [&str; 11] = [
+    "grid.yaml",
+    "manifest",
+    "test_returns",
+    "train_curves",
+    "runs",
+    "runs.parquet",
+    "report",
+    "quarantine",
+    ".tmp",
+    ".lock",
+    ".inuse",
+];
+
+/// A fresh dataset id: 128 bits from the OS (`/dev/urandom`), or, where that cannot be
+/// read, mixed from the time, the pid and a counter (unique enough to tell datasets apart).
+fn new_dataset_id() -> String {
+    let mut b = [0u8; 16];
+    let ok = File::open("/dev/urandom")
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut b))
+        .is_ok();
+    if !ok {
+        static N: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let t = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0);
+        let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let a = crate::rng::splitmix64(t ^ ((std::process::id() as u64) << 32));
+        let c = crate::rng::splitmix64(a ^ n);
+        b[..8].copy_from_slice(&a.to_le_bytes());
+        b[8..].copy_from_slice(&c.to_le_bytes());
+    }
+    b.iter().map(|x| format!("{x:02x}")).collect()
+}
+
+/// The `dataset_id:` of a `grid.yaml` text, if it has one.
+pub fn dataset_id_of(grid_yaml: &str) -> Option<String> {
+    match serde_norway::from_str::<serde_norway::Value>(grid_yaml) {
+        Ok(serde_norway::Value::Mapping(m)) => m
+            .get("dataset_id")
+            .and_then(|v| v.as_str())
+            .map(str::to_string),
+        _ => None,
+    }
+}
+
+/// Read `DIR/grid.yaml`: its dataset id and its grid (compared as a parsed grid, so an
+/// added newline or comment does not make it another grid).
+pub fn read_grid_yaml(dir: &Path) -> Result<Option<(Option<String>, Grid)>> {
+    let p = dir.join("grid.yaml");
+    let text = match fs::read_to_string(&p) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e).with_context(|| format!("cannot read {}", p.display())),
+    };
+    let grid = Grid::parse(&text, &p.display().to_string()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(Some((dataset_id_of(&text), grid)))
+}
+
+/// Writer that hashes and counts what passes through it.
+struct Hashing<W> {
+    inner: W,
+    hash: twox_hash::XxHash64,
+    bytes: u64,
+}
+
+impl<W: Write> Write for Hashing<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        std::hash::Hasher::write(&mut self.hash, &buf[..n]);
+        self.bytes += n as u64;
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+/// Size and XXH64 of a file on disk.
+fn checksum_file(path: &Path) -> std::io::Result<PartFile> {
+    let mut f = File::open(path)?;
+    let mut h = twox_hash::XxHash64::with_seed(0);
+    let mut buf = vec![0u8; 1 << 20];
+    let mut bytes = 0u64;
+    loop {
+        let n = std::io::Read::read(&mut f, &mut buf)?;
+        if n == 0 {
+            break;
+        }
+        std::hash::Hasher::write(&mut h, &buf[..n]);
+        bytes += n as u64;
+    }
+    Ok(PartFile {
+        bytes,
+        xxh64: format!("{:016x}", std::hash::Hasher::finish(&h)),
+    })
+}
+
+/// A committed part whose files do not match its manifest entry.
+#[derive(Clone, Debug)]
+pub struct BadPart {
+    pub part: String,
+    pub run_ids: Vec<u64>,
+    /// One line per bad file, each naming its path.
+    pub problems: Vec<String>,
+}
+
+/// Check every committed part's files against their recorded size and checksum. Returns
+/// the bad parts, and how many parts have no checksums (entries written before them:
+/// only their files' presence is checked).
+pub fn verify_parts(dir: &Path, entries: &[ManifestEntry]) -> (Vec<BadPart>, usize) {
+    let mut bad = Vec::new();
+    let mut unverifiable = 0;
+    for e in entries {
+        let mut problems = Vec::new();
+        if e.files.is_empty() {
+            unverifiable += 1;
+        }
+        for t in TABLES {
+            let p = dir.join(t).join(format!("{}.parquet", e.part));
+            let want = e.files.get(t);
+            match (checksum_file(&p), want) {
+                (Err(err), _) => problems.push(format!("{}: {err}", p.display())),
+                (Ok(_), None) if !e.files.is_empty() => problems.push(format!(
+                    "{}: no checksum in its manifest entry",
+                    p.display()
+                )),
+                (Ok(_), None) => {}
+                (Ok(have), Some(w)) if have.bytes != w.bytes => problems.push(format!(
+                    "{}: {} bytes, its manifest entry says {} (truncated or overwritten)",
+                    p.display(),
+                    have.bytes,
+                    w.bytes
+                )),
+                (Ok(have), Some(w)) if have.xxh64 != w.xxh64 => problems.push(format!(
+                    "{}: content does not match its checksum (xxh64 {}, manifest {})",
+                    p.display(),
+                    have.xxh64,
+                    w.xxh64
+                )),
+                (Ok(_), Some(_)) => {}
+            }
+        }
+        if !problems.is_empty() {
+            bad.push(BadPart {
+                part: e.part.clone(),
+                run_ids: e.run_ids.clone(),
+                problems,
+            });
+        }
+    }
+    (bad, unverifiable)
+}
+
+/// Which runs of a dataset's grid are committed: for `rsem status` and `rsem report`.
+pub struct Completeness {
+    pub total: u64,
+    /// Run id → how many manifest entries hold it.
+    pub count: BTreeMap<u64, u32>,
+    /// Run ids of the grid no entry holds, sorted.
+    pub missing: Vec<u64>,
+    /// The N of every `--shard I/N` that committed a part.
+    pub shard_ns: std::collections::BTreeSet<u64>,
+}
+
+impl Completeness {
+    pub fn of(grid: &Grid, entries: &[ManifestEntry]) -> Completeness {
+        let mut count = BTreeMap::new();
+        let mut shard_ns = std::collections::BTreeSet::new();
+        for e in entries {
+            for &id in &e.run_ids {
+                *count.entry(id).or_insert(0) += 1;
+            }
+            if let Some((_, n)) = e.shard.split_once('/') {
+                if let Ok(n) = n.parse::<u64>() {
+                    shard_ns.insert(n);
+                }
+            }
+        }
+        let total = grid.n_runs();
+        let missing = (0..total).filter(|id| !count.contains_key(id)).collect();
+        Completeness {
+            total,
+            count,
+            missing,
+            shard_ns,
+        }
+    }
+
+    /// Missing runs per shard `i` of `n`: (i, how many), for shards that miss some.
+    pub fn missing_by_shard(&self, n: u64) -> BTreeMap<u64, usize> {
+        let mut m = BTreeMap::new();
+        for id in &self.missing {
+            *m.entry(id % n).or_insert(0) += 1;
+        }
+        m
+    }
 }
 
 /// Held while committing; released on drop (or by the OS if the process dies).
@@ -80,53 +323,201 @@ fn write_atomic(tmp_dir: &Path, path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
+/// `--force` deletes only a directory that holds an rsem dataset (`grid.yaml` and
+/// `manifest/`) or nothing but rsem's own empty scaffolding.
+fn check_forcible(dir: &Path) -> Result<()> {
+    if dir.join("grid.yaml").is_file() && dir.join("manifest").is_dir() {
+        return Ok(());
+    }
+    let mut foreign = Vec::new();
+    let rd = fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))?;
+    for e in rd {
+        let e = e.with_context(|| format!("cannot list {}", dir.display()))?;
+        let name = e.file_name().to_string_lossy().to_string();
+        let p = e.path();
+        let scaffolding = matches!(name.as_str(), ".lock" | ".inuse" | ".tmp")
+            || (OWN_NAMES.contains(&name.as_str())
+                && p.is_dir()
+                && fs::read_dir(&p).is_ok_and(|mut d| d.next().is_none()));
+        if !scaffolding {
+            foreign.push(if p.is_dir() { format!("{name}/") } else { name });
+        }
+    }
+    if foreign.is_empty() {
+        return Ok(());
+    }
+    foreign.sort();
+    let n = foreign.len();
+    foreign.truncate(8);
+    Err(Refused(format!(
+        "--force: {} is not an rsem dataset (no grid.yaml and manifest/) and not empty: it \
+         holds {}{}; refusing to delete it (use another --out, or remove it yourself)",
+        dir.display(),
+        foreign.join(", "),
+        if n > 8 {
+            format!(" and {} more", n - 8)
+        } else {
+            String::new()
+        }
+    ))
+    .into())
+}
+
+/// Take `DIR/.inuse`: shared for a normal run (every run of the dataset holds it while it
+/// lives), exclusive without waiting for `--force` (which must not delete a dataset a live
+/// process is writing). Records this pid in it, for the refusal message.
+fn open_inuse(dir: &Path, force: bool) -> Result<File> {
+    let p = dir.join(".inuse");
+    let mut f = fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .read(true)
+        .write(true)
+        .open(&p)
+        .with_context(|| format!("cannot open {} (is the directory writable?)", p.display()))?;
+    if force {
+        match f.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let pid = fs::read_to_string(&p).unwrap_or_default();
+                let pid = pid.trim();
+                return Err(Refused(format!(
+                    "--force: {} is in use by another rsem process (pid {}); wait for it to \
+                     finish or stop it, then run again",
+                    dir.display(),
+                    if pid.is_empty() { "unknown" } else { pid }
+                ))
+                .into());
+            }
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(e).with_context(|| format!("cannot lock {}", p.display()))
+            }
+        }
+    } else {
+        f.lock_shared()
+            .with_context(|| format!("cannot lock {}", p.display()))?;
+    }
+    // Advisory only: with several processes (shards) it names the latest.
+    let _ = f.set_len(0).and_then(|_| {
+        use std::io::Seek;
+        f.seek(std::io::SeekFrom::Start(0))?;
+        write!(f, "{}", std::process::id())
+    });
+    Ok(f)
+}
+
 impl Dataset {
     /// Open `dir` for `grid`, creating it if needed. A `dir` holding another grid's
-    /// dataset is refused; `force` deletes whatever dataset `dir` holds and starts afresh.
+    /// dataset is refused; `force` deletes the dataset `dir` holds and starts afresh, but
+    /// only if `dir` holds an rsem dataset (or nothing) and no live rsem process uses it
+    /// (else [`Refused`]). Resuming verifies every committed part: bad ones are moved to
+    /// `DIR/quarantine/` and their runs count as not done.
     pub fn open(dir: &Path, grid: &Grid, force: bool) -> Result<Dataset> {
+        if force && dir.is_dir() {
+            check_forcible(dir)?;
+        }
         fs::create_dir_all(dir)
             .with_context(|| format!("cannot create output directory {}", dir.display()))?;
-        let ds = Dataset {
+        let inuse = open_inuse(dir, force)?;
+        let mut ds = Dataset {
             dir: dir.to_path_buf(),
             grid: grid.clone(),
             grid_json: grid.resolved_json(),
+            id: None,
+            _inuse: inuse,
         };
-        let _lock = ds.lock()?;
-        let want = grid.resolved_yaml();
+        let lock = ds.lock()?;
         let grid_path = dir.join("grid.yaml");
         if force {
+            check_forcible(dir)?;
             ds.wipe()?;
         }
-        match fs::read_to_string(&grid_path) {
-            Ok(have) if have == want => {}
-            Ok(have) => {
-                let name = serde_norway::from_str::<Grid>(&have)
-                    .map(|g| g.name)
-                    .unwrap_or_else(|_| "?".into());
-                bail!(
-                    "{} holds a dataset of a different grid (`{name}`, see {}); \
-                     use another --out, or --force to delete it and start afresh",
-                    dir.display(),
-                    grid_path.display()
-                );
-            }
-            Err(_) if ds.has_parts()? => bail!(
+        let existing = match read_grid_yaml(dir) {
+            Ok(Some((id, have))) if have == *grid => Some(id),
+            Ok(Some((_, have))) => bail!(
+                "{} holds a dataset of a different grid (`{}`, see {}); \
+                 use another --out, or --force to delete it and start afresh",
+                dir.display(),
+                have.name,
+                grid_path.display()
+            ),
+            Err(e) => bail!(
+                "{} holds a grid.yaml that does not parse ({e:#}); \
+                 use another --out, or --force to delete it and start afresh",
+                dir.display()
+            ),
+            Ok(None) if ds.has_parts()? => bail!(
                 "{} holds part files but no grid.yaml: not an rsem dataset of this grid; \
                  use another --out, or --force to delete it",
                 dir.display()
             ),
-            Err(_) => {}
-        }
+            Ok(None) => None,
+        };
         for t in TABLES.iter().chain(&["manifest", ".tmp"]) {
             fs::create_dir_all(dir.join(t))
                 .with_context(|| format!("cannot create {}", dir.join(t).display()))?;
         }
-        if !grid_path.exists() {
-            write_atomic(&dir.join(".tmp"), &grid_path, want.as_bytes())?;
-            fsync_dir(dir)?;
+        match existing {
+            Some(id) => ds.id = id,
+            None => {
+                let id = new_dataset_id();
+                let text = format!("dataset_id: {id}\n{}", grid.resolved_yaml());
+                write_atomic(&dir.join(".tmp"), &grid_path, text.as_bytes())?;
+                fsync_dir(dir)?;
+                ds.id = Some(id);
+            }
         }
+        ds.quarantine_bad_parts()?;
         ds.remove_orphans()?;
+        drop(lock);
+        if force {
+            // Done deleting: from now on other processes of this dataset may join.
+            ds._inuse
+                .lock_shared()
+                .with_context(|| format!("cannot lock {}", dir.join(".inuse").display()))?;
+        }
         Ok(ds)
+    }
+
+    /// Under the lock: move parts whose files fail verification (and their manifest
+    /// entries) to `DIR/quarantine/`, so their runs are run again.
+    fn quarantine_bad_parts(&self) -> Result<()> {
+        let (bad, _) = verify_parts(&self.dir, &self.manifest()?);
+        if bad.is_empty() {
+            return Ok(());
+        }
+        let q = self.dir.join("quarantine");
+        fs::create_dir_all(&q).with_context(|| format!("cannot create {}", q.display()))?;
+        for b in &bad {
+            // The manifest entry first: once it is gone the runs are uncommitted, and a
+            // crash before the files are moved leaves orphans, removed next time.
+            let m = self.dir.join("manifest").join(format!("{}.json", b.part));
+            fs::rename(&m, q.join(format!("{}.json", b.part)))
+                .with_context(|| format!("cannot move {} to {}", m.display(), q.display()))?;
+            fsync_dir(&self.dir.join("manifest"))?;
+            for t in TABLES {
+                let p = self.dir.join(t).join(format!("{}.parquet", b.part));
+                if p.exists() {
+                    fs::rename(&p, q.join(format!("{t}-{}.parquet", b.part))).with_context(
+                        || format!("cannot move {} to {}", p.display(), q.display()),
+                    )?;
+                }
+            }
+            eprintln!(
+                "[rsem] bad part {} ({} runs) moved to {}; its runs will be run again: {}",
+                b.part,
+                b.run_ids.len(),
+                q.display(),
+                b.problems.join("; ")
+            );
+        }
+        // runs.parquet was built from parts that may include the bad ones.
+        let single = self.dir.join("runs.parquet");
+        if single.exists() {
+            fs::remove_file(&single)
+                .with_context(|| format!("cannot remove {}", single.display()))?;
+        }
+        Ok(())
     }
 
     pub fn dir(&self) -> &Path {
@@ -146,9 +537,55 @@ impl Dataset {
                     p.display()
                 )
             })?;
-        f.lock()
-            .with_context(|| format!("cannot lock {}", p.display()))?;
+        match f.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                // Commits are short; only say so when the wait is more than a blip.
+                let mut got = false;
+                for _ in 0..100 {
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                    if f.try_lock().is_ok() {
+                        got = true;
+                        break;
+                    }
+                }
+                if !got {
+                    eprintln!(
+                        "[rsem] {} is held by another rsem process (a commit in progress); waiting for it",
+                        p.display()
+                    );
+                    f.lock()
+                        .with_context(|| format!("cannot lock {}", p.display()))?;
+                }
+            }
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(e).with_context(|| format!("cannot lock {}", p.display()))
+            }
+        }
         Ok(Lock(f))
+    }
+
+    /// Under the lock: is `grid.yaml` still the dataset this process opened?
+    fn check_identity(&self) -> Result<()> {
+        let p = self.dir.join("grid.yaml");
+        let have = fs::read_to_string(&p).ok().map(|t| dataset_id_of(&t));
+        match have {
+            Some(id) if id == self.id => Ok(()),
+            Some(id) => bail!(
+                "{} was replaced by another process while this one ran (its grid.yaml has \
+                 dataset id {}, this process opened {}): nothing committed; the runs this \
+                 process finished since its last commit are lost",
+                self.dir.display(),
+                id.as_deref().unwrap_or("none"),
+                self.id.as_deref().unwrap_or("none")
+            ),
+            None => bail!(
+                "{} was deleted by another process while this one ran ({} is gone): \
+                 nothing committed",
+                self.dir.display(),
+                p.display()
+            ),
+        }
     }
 
     fn has_parts(&self) -> Result<bool> {
@@ -162,7 +599,10 @@ impl Dataset {
     }
 
     fn wipe(&self) -> Result<()> {
-        for t in TABLES.iter().chain(&["manifest", ".tmp", "report"]) {
+        for t in TABLES
+            .iter()
+            .chain(&["manifest", ".tmp", "report", "quarantine"])
+        {
             let d = self.dir.join(t);
             if d.exists() {
                 fs::remove_dir_all(&d).with_context(|| format!("cannot remove {}", d.display()))?;
@@ -230,17 +670,28 @@ impl Dataset {
             .build()
     }
 
-    fn write_parquet(&self, path: &Path, table: &str, batch: &RecordBatch) -> Result<()> {
+    /// Write one part file; returns its size and checksum, hashed as it is written.
+    fn write_parquet(&self, path: &Path, table: &str, batch: &RecordBatch) -> Result<PartFile> {
         let f = File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
-        let mut w = ArrowWriter::try_new(f, batch.schema(), Some(self.props(table)))?;
+        let f = Hashing {
+            inner: f,
+            hash: twox_hash::XxHash64::with_seed(0),
+            bytes: 0,
+        };
+        let mut w = ArrowWriter::try_new(f, batch.schema(), Some(self.props(table)))
+            .with_context(|| format!("cannot write {}", path.display()))?;
         w.write(batch)
             .with_context(|| format!("cannot write {} (disk full?)", path.display()))?;
         let f = w
             .into_inner()
             .with_context(|| format!("cannot finish {} (disk full?)", path.display()))?;
-        f.sync_all()
+        f.inner
+            .sync_all()
             .with_context(|| format!("cannot fsync {}", path.display()))?;
-        Ok(())
+        Ok(PartFile {
+            bytes: f.bytes,
+            xxh64: format!("{:016x}", std::hash::Hasher::finish(&f.hash)),
+        })
     }
 
     /// Commit these records as one part. Runs already committed (by anyone) are dropped;
@@ -250,6 +701,7 @@ impl Dataset {
             return Ok(0);
         }
         let _lock = self.lock()?;
+        self.check_identity()?;
         let done = self.committed()?;
         let fresh: Vec<RunRecord> = recs
             .iter()
@@ -280,8 +732,10 @@ impl Dataset {
             ),
             ("runs", schema::runs_batch(&fresh)),
         ];
+        let mut files = BTreeMap::new();
         for (table, b) in &batches {
-            self.write_parquet(&tmp.join(format!("{table}-{part}.parquet")), table, b)?;
+            let f = self.write_parquet(&tmp.join(format!("{table}-{part}.parquet")), table, b)?;
+            files.insert(table.to_string(), f);
         }
         for (table, _) in &batches {
             let to = self.dir.join(table).join(format!("{part}.parquet"));
@@ -294,6 +748,8 @@ impl Dataset {
             run_ids: fresh.iter().map(|r| r.run_id).collect(),
             shard: shard.to_string(),
             rsem_version: env!("CARGO_PKG_VERSION").to_string(),
+            dataset_id: self.id.clone(),
+            files,
         };
         let json = serde_json::to_vec_pretty(&entry).expect("serialises");
         write_atomic(
@@ -309,6 +765,7 @@ impl Dataset {
     /// parts. Returns whether the dataset is complete.
     pub fn finalize(&self) -> Result<bool> {
         let _lock = self.lock()?;
+        self.check_identity()?;
         let done = self.committed()?;
         if done.len() as u64 != self.grid.n_runs() {
             return Ok(false);
@@ -316,17 +773,28 @@ impl Dataset {
         let mut entries = self.manifest()?;
         entries.sort_by_key(|e| e.run_ids.iter().min().copied());
         let tmp = self.dir.join(".tmp").join("runs.parquet");
+        let dest = self.dir.join("runs.parquet");
+        let full = || format!("cannot write {} (disk full?)", dest.display());
         let f = File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
-        let mut w = ArrowWriter::try_new(f, schema::runs_schema(), Some(self.props("runs")))?;
+        let mut w = ArrowWriter::try_new(f, schema::runs_schema(), Some(self.props("runs")))
+            .with_context(full)?;
         for e in &entries {
             let p = self.dir.join("runs").join(format!("{}.parquet", e.part));
             let file = File::open(&p).with_context(|| format!("cannot read {}", p.display()))?;
-            for b in ParquetRecordBatchReaderBuilder::try_new(file)?.build()? {
-                w.write(&b?)?;
+            let reader = ParquetRecordBatchReaderBuilder::try_new(file)
+                .and_then(|b| b.build())
+                .with_context(|| format!("{} is not a readable Parquet file", p.display()))?;
+            for b in reader {
+                let b = b.with_context(|| format!("corrupt part {}", p.display()))?;
+                w.write(&b).with_context(full)?;
             }
         }
-        w.into_inner()?.sync_all()?;
-        fs::rename(&tmp, self.dir.join("runs.parquet"))?;
+        w.into_inner()
+            .with_context(full)?
+            .sync_all()
+            .with_context(full)?;
+        fs::rename(&tmp, &dest)
+            .with_context(|| format!("cannot rename into {}", dest.display()))?;
         fsync_dir(&self.dir)?;
         Ok(true)
     }

@@ -1,0 +1,510 @@
+//! Data integrity through the binary: dataset identity under concurrent `--force` and
+//! replacement, part checksums (status, resume quarantine, report), what `--force` may
+//! delete, `rsem diff`, semantic grid.yaml comparison, status/report messages, and a
+//! closed stdout.
+
+mod common;
+use common::*;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const TINY: &str = "name: tiny
+config:
+  train_episodes: 40
+  baseline: standardize
+grid:
+  beta: [-0.01, 0.0, 0.01]
+  seeds: 5
+test:
+  episodes: 30
+  models: [{length: 0.5}, {length: 0.7}]
+";
+
+/// Slow enough (minutes on one thread) to still be running while a test acts on it; the
+/// tests kill it when done.
+const SLOW: &str = "name: slow
+config:
+  train_episodes: 3000
+grid:
+  beta: [-0.01, 0.0, 0.01]
+  seeds: 40
+test:
+  episodes: 200
+";
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).to_string()
+}
+
+fn ok(out: &Output) {
+    assert!(
+        out.status.success(),
+        "rsem failed: {}\n{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+fn run_into(grid: &str, dir: &Path, extra: &[&str]) -> Output {
+    let d = s(dir);
+    let mut args = vec!["run", grid, "--out", &d, "--quiet"];
+    args.extend_from_slice(extra);
+    rsem(&args)
+}
+
+/// Start a slow sweep into `dir` committing every run, stderr captured.
+fn spawn_slow(grid: &str, dir: &Path) -> Child {
+    Command::new(bin())
+        .args(["run", grid, "--out", &s(dir), "--quiet", "--threads", "1"])
+        .env("RSEM_COMMIT_RUNS", "1")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+fn manifest_files(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir.join("manifest"))
+        .map(|rd| rd.map(|e| e.unwrap().path()).collect())
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// Wait (a hang guard, not a timing assertion) until `dir` has a committed part.
+fn wait_first_commit(dir: &Path, child: &mut Child) {
+    let t0 = Instant::now();
+    while manifest_files(dir).is_empty() {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the slow run ended early"
+        );
+        assert!(
+            t0.elapsed() < Duration::from_secs(600),
+            "no commit in 10 min"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn finish(mut child: Child) -> (Option<i32>, String) {
+    let status = child.wait().unwrap();
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    (status.code(), err)
+}
+
+fn grid_id(dir: &Path) -> String {
+    let g = std::fs::read_to_string(dir.join("grid.yaml")).unwrap();
+    let line = g.lines().find(|l| l.starts_with("dataset_id: ")).unwrap();
+    line["dataset_id: ".len()..].to_string()
+}
+
+fn entry_ids(dir: &Path) -> Vec<String> {
+    manifest_files(dir)
+        .iter()
+        .map(|p| {
+            let v: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+            v["dataset_id"].as_str().unwrap().to_string()
+        })
+        .collect()
+}
+
+#[test]
+fn force_on_a_dataset_in_use_by_a_live_process_is_refused() {
+    let t = tempfile::tempdir().unwrap();
+    let slow = grid_file(t.path(), "slow.yaml", SLOW);
+    let tiny = grid_file(t.path(), "tiny.yaml", TINY);
+    let d = t.path().join("d");
+    let mut a = spawn_slow(&slow, &d);
+    wait_first_commit(&d, &mut a);
+    let id = grid_id(&d);
+    let out = run_into(&tiny, &d, &["--force"]);
+    let still_running = a.try_wait().unwrap().is_none();
+    a.kill().unwrap();
+    let _ = a.wait();
+    assert!(still_running, "the slow run ended before the check");
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let err = text(&out.stderr);
+    assert!(
+        err.contains(&format!(
+            "{} is in use by another rsem process (pid {}",
+            s(&d),
+            a.id()
+        )),
+        "{err}"
+    );
+    // Nothing was deleted or replaced.
+    assert_eq!(grid_id(&d), id);
+    assert!(std::fs::read_to_string(d.join("grid.yaml"))
+        .unwrap()
+        .contains("name: slow"));
+    assert!(!manifest_files(&d).is_empty());
+}
+
+#[test]
+fn process_whose_dataset_id_was_replaced_fails_and_commits_nothing() {
+    let t = tempfile::tempdir().unwrap();
+    let slow = grid_file(t.path(), "slow.yaml", SLOW);
+    let d = t.path().join("d");
+    let mut a = spawn_slow(&slow, &d);
+    wait_first_commit(&d, &mut a);
+    let old = grid_id(&d);
+    // Replace the identity under the commit lock, as a `--force` by another host would.
+    let lock = std::fs::OpenOptions::new()
+        .write(true)
+        .open(d.join(".lock"))
+        .unwrap();
+    lock.lock().unwrap();
+    let g = std::fs::read_to_string(d.join("grid.yaml")).unwrap();
+    let new = "0123456789abcdef0123456789abcdef";
+    std::fs::write(d.join("grid.yaml"), g.replace(&old, new)).unwrap();
+    let committed = manifest_files(&d);
+    lock.unlock().unwrap();
+    let (code, err) = finish(a);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains(&s(&d)) && err.contains("was replaced") && err.contains("nothing committed"),
+        "{err}"
+    );
+    assert_eq!(
+        manifest_files(&d),
+        committed,
+        "no commit after the replacement"
+    );
+    assert!(entry_ids(&d).iter().all(|i| *i == old));
+}
+
+#[test]
+fn dataset_deleted_and_recreated_gets_no_rows_of_the_old_process() {
+    let t = tempfile::tempdir().unwrap();
+    let slow = grid_file(t.path(), "slow.yaml", SLOW);
+    let tiny = grid_file(t.path(), "tiny.yaml", TINY);
+    let d = t.path().join("d");
+    let clean = t.path().join("clean");
+    let mut a = spawn_slow(&slow, &d);
+    wait_first_commit(&d, &mut a);
+    std::fs::remove_dir_all(&d).unwrap();
+    ok(&run_into(&tiny, &d, &[]));
+    let (code, err) = finish(a);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains(&s(&d)), "{err}");
+    ok(&run_into(&tiny, &clean, &[]));
+    let id = grid_id(&d);
+    assert!(entry_ids(&d).iter().all(|i| *i == id));
+    let st = rsem(&["status", &s(&d)]);
+    assert_eq!(st.status.code(), Some(0), "{}", text(&st.stdout));
+    let df = rsem(&["diff", &s(&d), &s(&clean)]);
+    assert_eq!(df.status.code(), Some(0), "{}", text(&df.stdout));
+}
+
+#[test]
+fn force_refuses_a_directory_that_is_not_an_rsem_dataset() {
+    let t = tempfile::tempdir().unwrap();
+    let tiny = grid_file(t.path(), "tiny.yaml", TINY);
+    let d = t.path().join("mine");
+    std::fs::create_dir_all(d.join("runs")).unwrap();
+    std::fs::write(d.join("runs").join("notes.txt"), "my runs").unwrap();
+    std::fs::write(d.join("thesis.tex"), "x").unwrap();
+    let out = run_into(&tiny, &d, &["--force"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    let err = text(&out.stderr);
+    assert!(
+        err.contains(&s(&d)) && err.contains("runs/") && err.contains("thesis.tex"),
+        "{err}"
+    );
+    assert!(d.join("runs").join("notes.txt").exists() && d.join("thesis.tex").exists());
+    assert!(!d.join("grid.yaml").exists(), "nothing written");
+    // An empty directory, and an rsem dataset, may be forced.
+    let e = t.path().join("empty");
+    std::fs::create_dir(&e).unwrap();
+    ok(&run_into(&tiny, &e, &["--force"]));
+    ok(&run_into(&tiny, &e, &["--force"]));
+}
+
+/// Flip one bit in the middle of a file.
+fn flip_bit(p: &Path) {
+    let mut b = std::fs::read(p).unwrap();
+    let i = b.len() / 2;
+    b[i] ^= 0x08;
+    std::fs::write(p, b).unwrap();
+}
+
+#[test]
+fn corrupt_parts_are_named_by_status_refused_by_report_and_rerun_on_resume() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let (d, clean) = (t.path().join("d"), t.path().join("clean"));
+    // One run per part, so four parts can be damaged in four ways.
+    let out = Command::new(bin())
+        .args(["run", &g, "--out", &s(&d), "--quiet", "--threads", "1"])
+        .env("RSEM_COMMIT_RUNS", "1")
+        .output()
+        .unwrap();
+    ok(&out);
+    ok(&run_into(&g, &clean, &[]));
+    let parts: Vec<String> = manifest_files(&d)
+        .iter()
+        .map(|p| p.file_stem().unwrap().to_string_lossy().to_string())
+        .collect();
+    assert!(parts.len() >= 4, "{parts:?}");
+    let f = |table: &str, i: usize| d.join(table).join(format!("{}.parquet", parts[i]));
+    flip_bit(&f("test_returns", 0));
+    let tr = f("train_curves", 1);
+    let n = std::fs::metadata(&tr).unwrap().len();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&tr)
+        .unwrap()
+        .set_len(n / 2)
+        .unwrap();
+    std::fs::remove_file(f("runs", 2)).unwrap();
+    let size = std::fs::metadata(f("test_returns", 3)).unwrap().len() as usize;
+    std::fs::write(f("test_returns", 3), vec![0x5a; size]).unwrap();
+
+    let st = rsem(&["status", &s(&d)]);
+    let out = text(&st.stdout);
+    assert_eq!(st.status.code(), Some(3), "{out}");
+    for (i, table) in [
+        (0, "test_returns"),
+        (1, "train_curves"),
+        (2, "runs"),
+        (3, "test_returns"),
+    ] {
+        let line = out
+            .lines()
+            .find(|l| l.starts_with(&format!("CORRUPT: part {}", parts[i])))
+            .unwrap_or_else(|| panic!("part {} not named: {out}", parts[i]));
+        assert!(line.contains(&s(&f(table, i))), "{line}");
+    }
+    let rep = rsem(&["report", &s(&d), "--reps", "50", "--quiet"]);
+    assert_eq!(rep.status.code(), Some(1));
+    let err = text(&rep.stderr);
+    for (i, table) in [(0, "test_returns"), (2, "runs")] {
+        assert!(err.contains(&s(&f(table, i))), "{err}");
+    }
+    assert!(
+        !d.join("report").exists(),
+        "nothing reported from bad parts"
+    );
+    let df = rsem(&["diff", &s(&d), &s(&clean)]);
+    assert_eq!(df.status.code(), Some(1), "diff refuses bad parts");
+
+    let res = run_into(&g, &d, &[]);
+    ok(&res);
+    for p in &parts[..4] {
+        assert!(d.join("quarantine").join(format!("{p}.json")).exists());
+    }
+    assert!(d
+        .join("quarantine")
+        .join(format!("test_returns-{}.parquet", parts[0]))
+        .exists());
+    let st = rsem(&["status", &s(&d)]);
+    assert_eq!(st.status.code(), Some(0), "{}", text(&st.stdout));
+    let df = rsem(&["diff", &s(&d), &s(&clean)]);
+    assert_eq!(df.status.code(), Some(0), "{}", text(&df.stdout));
+    assert_same_dataset(&d, &clean);
+}
+
+#[test]
+fn manifest_without_checksums_is_unverifiable_not_corrupt() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let d = t.path().join("d");
+    ok(&run_into(&g, &d, &[]));
+    for p in manifest_files(&d) {
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        v.as_object_mut().unwrap().remove("files");
+        std::fs::write(&p, v.to_string()).unwrap();
+    }
+    let st = rsem(&["status", &s(&d)]);
+    let out = text(&st.stdout);
+    assert_eq!(st.status.code(), Some(0), "{out}");
+    assert!(out.contains("unverifiable"), "{out}");
+}
+
+#[test]
+fn diff_says_equal_for_reruns_and_names_the_first_difference() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let other = grid_file(
+        t.path(),
+        "other.yaml",
+        &TINY.replace("[-0.01, 0.0, 0.01]", "[-0.02, 0.0, 0.01]"),
+    );
+    let (a, b, c) = (t.path().join("a"), t.path().join("b"), t.path().join("c"));
+    ok(&run_into(&g, &a, &["--threads", "1"]));
+    ok(&run_into(&g, &b, &["--threads", "2", "--shard", "0/2"]));
+    ok(&run_into(&g, &b, &["--threads", "2", "--shard", "1/2"]));
+    ok(&run_into(&other, &c, &[]));
+    let out = rsem(&["diff", &s(&a), &s(&b)]);
+    let so = text(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{so}");
+    assert!(
+        so.contains("test_returns: 900 rows equal") && so.contains("runs: 15 rows equal"),
+        "{so}"
+    );
+    let out = rsem(&["diff", &s(&a), &s(&c), "--max", "3"]);
+    let so = text(&out.stdout);
+    assert_eq!(out.status.code(), Some(3), "{so}");
+    // Run 0 has β = −0.01 in a and −0.02 in c: the first difference, with both values.
+    let first = so.lines().next().unwrap();
+    assert!(
+        first.starts_with(
+            "test_returns: run_id 0, model 0, test_episode 0: column `beta`: -0.01 in"
+        ),
+        "{so}"
+    );
+    assert!(first.contains("-0.02 in"), "{first}");
+    assert!(so.contains("DIFFERENT"), "{so}");
+    let out = rsem(&["diff", &s(&a), &s(t.path())]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+}
+
+#[test]
+fn grid_yaml_with_an_added_comment_still_resumes_its_dataset() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let d = t.path().join("d");
+    ok(&run_into(&g, &d, &["--shard", "0/2"]));
+    let own = d.join("grid.yaml");
+    let mut text0 = std::fs::read_to_string(&own).unwrap();
+    text0.push_str("\n# a note\n\n");
+    std::fs::write(&own, &text0).unwrap();
+    let out = rsem(&["run", &s(&own), "--out", &s(&d)]);
+    ok(&out);
+    assert!(
+        text(&out.stderr).contains("8 already committed, 7 committed now"),
+        "{}",
+        text(&out.stderr)
+    );
+    let st = rsem(&["status", &s(&d), &g]);
+    assert_eq!(st.status.code(), Some(0), "{}", text(&st.stdout));
+}
+
+#[test]
+fn status_exits_3_when_runs_parquet_is_missing() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let d = t.path().join("d");
+    ok(&run_into(&g, &d, &[]));
+    std::fs::remove_file(d.join("runs.parquet")).unwrap();
+    let st = rsem(&["status", &s(&d)]);
+    let out = text(&st.stdout);
+    assert_eq!(st.status.code(), Some(3), "{out}");
+    assert!(out.contains(&s(&d.join("runs.parquet"))), "{out}");
+    ok(&run_into(&g, &d, &[]));
+    assert_eq!(rsem(&["status", &s(&d)]).status.code(), Some(0));
+}
+
+#[test]
+fn report_on_an_incomplete_dataset_says_so_by_shard_and_still_works() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let d = t.path().join("d");
+    ok(&run_into(&g, &d, &["--shard", "0/2"]));
+    let out = rsem(&["report", &s(&d), "--reps", "50"]);
+    ok(&out);
+    let err = text(&out.stderr);
+    assert!(
+        err.contains("dataset incomplete: 7 of 15 runs not committed yet")
+            && err.contains("missing by shard (of 2): 1/2: 7"),
+        "{err}"
+    );
+    assert!(d.join("report").join("report.md").exists());
+}
+
+#[test]
+fn held_lock_prints_that_it_waits_for_another_process() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let d = t.path().join("d");
+    ok(&run_into(&g, &d, &[]));
+    let lock = std::fs::OpenOptions::new()
+        .write(true)
+        .open(d.join(".lock"))
+        .unwrap();
+    lock.lock().unwrap();
+    let mut child = Command::new(bin())
+        .args(["run", &g, "--out", &s(&d), "--quiet"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let first = lines.next().unwrap().unwrap();
+    assert!(
+        first.contains(&s(&d.join(".lock")))
+            && first.contains("another rsem process")
+            && first.contains("waiting"),
+        "{first}"
+    );
+    lock.unlock().unwrap();
+    assert!(child.wait().unwrap().success());
+}
+
+#[test]
+fn closed_or_full_stdout_ends_quietly() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let d = t.path().join("d");
+    ok(&run_into(&g, &d, &[]));
+    if Path::new("/dev/full").exists() {
+        for args in [vec!["grid", g.as_str()], vec!["status", &s(&d)]] {
+            let full = std::fs::OpenOptions::new()
+                .write(true)
+                .open("/dev/full")
+                .unwrap();
+            let out = Command::new(bin())
+                .args(&args)
+                .stdout(Stdio::from(full))
+                .output()
+                .unwrap();
+            assert_eq!(
+                out.status.code(),
+                Some(0),
+                "{args:?}: {}",
+                text(&out.stderr)
+            );
+            assert!(
+                !text(&out.stderr).contains("panicked"),
+                "{}",
+                text(&out.stderr)
+            );
+        }
+    }
+    // A reader that went away before rsem wrote (like `| head -0`): EPIPE.
+    let dd = s(&d);
+    for args in [
+        vec!["status", dd.as_str()],
+        vec!["diff", dd.as_str(), dd.as_str()],
+        vec!["report", dd.as_str(), "--reps", "20"],
+    ] {
+        let mut child = Command::new(bin())
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{args:?}: {}",
+            text(&out.stderr)
+        );
+        assert!(
+            !text(&out.stderr).contains("panicked"),
+            "{}",
+            text(&out.stderr)
+        );
+    }
+}
