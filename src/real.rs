@@ -186,9 +186,29 @@ pub fn rint_f32(x: f32) -> f32 {
     r.copysign(x)
 }
 
+/// `q as i32` for an integral `q` with |q| ≤ 2²² (what [`rint_f32`] returns there), made of
+/// one float add and one integer subtract, so it stays in the vector registers.
+///
+/// Why not `q as i32`: Rust's float→int cast saturates (and maps NaN to 0), and LLVM lowers
+/// that saturating cast to four scalar `cvttss2si` with `cmov` fix-ups per SSE register on
+/// every x86 level (SSE2, AVX2, AVX-512 alike): in `sin_cos_f32` and `exp_f32` it split the
+/// env step's and the sigmoid's otherwise vectorised lane loops with a scalar section.
+///
+/// How: for integral |q| ≤ 2²², q + 1.5·2²³ lies in [2²³, 2²⁴] where f32 spacing is 1, so the
+/// sum is exact and its bit pattern is `bits(1.5·2²³) + q`; subtracting the constant's bits
+/// leaves q in two's complement. Outside that range the result is unspecified (no panic).
+/// Checked against `q as i32` for every f32 |x| ≤ 2²² (q = `rint_f32(x)`) in `tests/real.rs`.
+#[inline(always)]
+pub fn int_of_integral_f32(q: f32) -> i32 {
+    const MAGIC: f32 = 12_582_912.0; // 1.5·2²³
+    ((q + MAGIC).to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32)
+}
+
 /// Branch-free sin and cos for f32: Cody–Waite reduction by π/2 and minimax polynomials
 /// (the Cephes `sinf`/`cosf` coefficients). Max abs error ≈ 1e-7 for |x| < 1e4 — tested in
-/// `tests/real.rs`. Cart-pole angles stay within ±0.25 rad, far inside that range.
+/// `tests/real.rs`. Cart-pole angles stay within ±0.25 rad, far inside that range. The
+/// quadrant comes from [`int_of_integral_f32`], exact for |x| ≤ 2²²·π/2 ≈ 6.6e6; beyond that
+/// the reduction has long lost all accuracy anyway.
 #[inline(always)]
 pub fn sin_cos_f32(x: f32) -> (f32, f32) {
     const FRAC_2_PI: f32 = std::f32::consts::FRAC_2_PI;
@@ -201,7 +221,9 @@ pub fn sin_cos_f32(x: f32) -> (f32, f32) {
     let z = r * r;
     let s = ((-1.951_529_6e-4 * z + 8.332_161e-3) * z - 1.666_665_5e-1) * z * r + r;
     let c = ((2.443_315_7e-5 * z - 1.388_731_6e-3) * z + 4.166_664_6e-2) * z * z - 0.5 * z + 1.0;
-    let qi = q as i32;
+    // Only q's two low bits are used; `q as i32` (a saturating cast) is scalarised by LLVM
+    // on every x86 level, so read them from the bits instead.
+    let qi = int_of_integral_f32(q);
     // Quadrant selection by bit arithmetic: swap when q is odd, negate per quadrant.
     let swap = (qi & 1) != 0;
     let (sv, cv) = if swap { (c, s) } else { (s, c) };
@@ -229,7 +251,8 @@ pub fn exp_f32(x: f32) -> f32 {
         + r
         + 1.0;
     // 2^n, split as 2^(n/2)·2^(n - n/2) so n = 128 (x ≈ 88.7) does not overflow the bits.
-    let ni = n as i32;
+    // n ∈ [−126, 128] (x is clamped), where the bit trick is exact.
+    let ni = int_of_integral_f32(n);
     let n1 = ni >> 1;
     let n2 = ni - n1;
     let s1 = f32::from_bits(((n1 + 127) as u32) << 23);

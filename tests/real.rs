@@ -225,3 +225,145 @@ fn rint_f32_equals_round_ties_even_on_every_f32() {
     }
     assert_eq!(bad, 0);
 }
+
+/// `int_of_integral_f32` replaces the saturating `q as i32` in `sin_cos_f32` and `exp_f32`:
+/// for every f32 |x| ≤ 2²² (every integral f32 in that range is some `rint_f32(x)`), it must
+/// give the cast's integer.
+#[test]
+fn int_of_integral_f32_equals_cast_on_every_rounded_f32_up_to_2_pow_22() {
+    use rsem::real::{int_of_integral_f32, rint_f32};
+    let limit = (1u32 << 22) as f32;
+    let mut checked = 0u64;
+    for bits in 0..=u32::MAX {
+        let x = f32::from_bits(bits);
+        if !(x.abs() <= limit) {
+            continue;
+        }
+        let q = rint_f32(x);
+        let (got, want) = (int_of_integral_f32(q), q as i32);
+        assert_eq!(got, want, "x = {x:e}, q = {q:e}");
+        checked += 1;
+    }
+    // Both signs of every f32 up to 2²² (and ±0): 2·(bits(2²²) + 1) patterns.
+    assert_eq!(checked, 2 * (limit.to_bits() as u64 + 1));
+}
+
+/// The previous `sin_cos_f32`, with the saturating cast: the reference the new one must
+/// equal bit for bit where the cart-pole can call it.
+fn sin_cos_f32_with_cast(x: f32) -> (f32, f32) {
+    const FRAC_2_PI: f32 = std::f32::consts::FRAC_2_PI;
+    const DP1: f32 = 1.570_312_5;
+    const DP2: f32 = 4.837_513e-4;
+    const DP3: f32 = 7.549_79e-8;
+    let q = rsem::real::rint_f32(x * FRAC_2_PI);
+    let r = ((x - q * DP1) - q * DP2) - q * DP3;
+    let z = r * r;
+    let s = ((-1.951_529_6e-4 * z + 8.332_161e-3) * z - 1.666_665_5e-1) * z * r + r;
+    let c = ((2.443_315_7e-5 * z - 1.388_731_6e-3) * z + 4.166_664_6e-2) * z * z - 0.5 * z + 1.0;
+    let qi = q as i32;
+    let swap = (qi & 1) != 0;
+    let (sv, cv) = if swap { (c, s) } else { (s, c) };
+    let sin_sign = if (qi & 2) != 0 { -1.0 } else { 1.0 };
+    let cos_sign = if ((qi + 1) & 2) != 0 { -1.0 } else { 1.0 };
+    (sv * sin_sign, cv * cos_sign)
+}
+
+/// The previous `exp_f32`, with the saturating cast.
+fn exp_f32_with_cast(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    let xc = x.clamp(-87.336_54, 88.722_83);
+    let n = rsem::real::rint_f32(xc * LOG2E);
+    let r = (xc - n * LN2_HI) - n * LN2_LO;
+    let p = (((((1.987_569_1e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
+        + 1.666_666_5e-1)
+        * r
+        + 0.5)
+        * r
+        * r
+        + r
+        + 1.0;
+    let ni = n as i32;
+    let n1 = ni >> 1;
+    let n2 = ni - n1;
+    let s1 = f32::from_bits(((n1 + 127) as u32) << 23);
+    let s2 = f32::from_bits(((n2 + 127) as u32) << 23);
+    let y = p * s1 * s2;
+    if x > 88.722_83 {
+        f32::INFINITY
+    } else if x < -87.336_54 {
+        0.0
+    } else {
+        y
+    }
+}
+
+fn same_bits(a: f32, b: f32) -> bool {
+    a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
+}
+
+/// `sin_cos_f32` equals the cast version bit for bit: on every f32 with 0.5 ≤ |x| ≤ 8 (below
+/// 0.5, q = 0 on both; the range crosses the quadrant boundaries ±π/4, ±3π/4, ±5π/4, ±7π/4),
+/// and on every 61st bit pattern up to |x| = 2²²·π/2 (where the bit trick is exact), plus
+/// ±0, the quadrant boundaries' neighbours and the cart-pole's range.
+#[test]
+fn sin_cos_f32_equals_the_cast_version_bit_for_bit() {
+    let check = |x: f32| {
+        let (s, c) = rsem::real::sin_cos_f32(x);
+        let (s0, c0) = sin_cos_f32_with_cast(x);
+        assert!(
+            same_bits(s, s0) && same_bits(c, c0),
+            "x = {x:e}: ({s:e}, {c:e}) vs ({s0:e}, {c0:e})"
+        );
+    };
+    let (lo, hi) = (0.5f32.to_bits(), 8.0f32.to_bits());
+    for bits in lo..=hi {
+        check(f32::from_bits(bits));
+        check(-f32::from_bits(bits));
+    }
+    let top = (4_194_304.0f32 * std::f32::consts::FRAC_PI_2).to_bits();
+    for bits in (0..=top).step_by(61) {
+        check(f32::from_bits(bits));
+        check(-f32::from_bits(bits));
+    }
+    for x in [0.0f32, -0.0, 0.25, -0.25, 0.2095, -0.2095] {
+        check(x);
+    }
+}
+
+/// `exp_f32` equals the cast version bit for bit on every finite f32 in [−100, 100] step by
+/// 7 bit patterns, on every f32 in [−1, 1] above 2⁻²⁶ in magnitude, and at the specials
+/// (its n is clamped to [−126, 128], inside the bit trick's range, for every input).
+#[test]
+fn exp_f32_equals_the_cast_version_bit_for_bit() {
+    let check = |x: f32| {
+        let (y, y0) = (exp_f32(x), exp_f32_with_cast(x));
+        assert!(same_bits(y, y0), "x = {x:e}: {y:e} vs {y0:e}");
+    };
+    for bits in (0..=100.0f32.to_bits()).step_by(7) {
+        check(f32::from_bits(bits));
+        check(-f32::from_bits(bits));
+    }
+    for bits in (2.0f32.powi(-26)).to_bits()..=1.0f32.to_bits() {
+        check(f32::from_bits(bits));
+        check(-f32::from_bits(bits));
+    }
+    for x in [
+        0.0f32,
+        -0.0,
+        88.722_83,
+        88.722_84,
+        -87.336_54,
+        -87.336_55,
+        1e30,
+        -1e30,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::NAN,
+        f32::MAX,
+        f32::MIN,
+    ] {
+        check(x);
+    }
+}
