@@ -236,7 +236,7 @@ fn int_of_integral_f32_equals_cast_on_every_rounded_f32_up_to_2_pow_22() {
     let mut checked = 0u64;
     for bits in 0..=u32::MAX {
         let x = f32::from_bits(bits);
-        if !(x.abs() <= limit) {
+        if x.is_nan() || x.abs() > limit {
             continue;
         }
         let q = rint_f32(x);
