@@ -8,7 +8,7 @@
 //! is trusted.
 
 use crate::cartpole::Physics;
-use crate::optim::{OptimizerKind, Schedule};
+use crate::optim::{OptimizerKind, Schedule, ScheduleUnit};
 use serde::{Deserialize, Serialize};
 
 /// Which return weights each step in the E-step.
@@ -81,6 +81,8 @@ pub struct RunConfig {
     pub schedule: Schedule,
     /// The schedule's a (inverse) or per-step factor (exponential).
     pub lr_decay: f64,
+    /// What the schedule's k and Adam's bias correction count (see [`crate::optim`]).
+    pub schedule_unit: ScheduleUnit,
     pub adam_beta1: f64,
     pub adam_beta2: f64,
     pub adam_eps: f64,
@@ -117,6 +119,7 @@ impl Default for RunConfig {
             lr: 0.01,
             schedule: Schedule::Inverse,
             lr_decay: 0.001,
+            schedule_unit: ScheduleUnit::Iteration,
             adam_beta1: 0.9,
             adam_beta2: 0.999,
             adam_eps: 1e-8,
@@ -211,6 +214,20 @@ impl RunConfig {
                 c.train_episodes, c.episodes_per_iter
             ));
         }
+        // Issue 9 item 5: with one episode per iteration, eq. 9 gives every step of the
+        // batch the same weight, and a batch baseline then removes it (w − mean(w) is 0 up
+        // to rounding): nothing would be learned and β would have no effect.
+        if c.weighting == Weighting::Trajectory
+            && c.episodes_per_iter == 1
+            && matches!(c.baseline, Baseline::BatchMean | Baseline::Standardize)
+        {
+            return Err(format!(
+                "baseline: {} with weighting: trajectory and episodes_per_iter: 1 cannot learn: \
+                 every step of the batch has the same weight e^{{βR}}, which the baseline \
+                 subtracts (use episodes_per_iter > 1, reward_to_go, or baseline: none)",
+                enum_name(&c.baseline)
+            ));
+        }
         if c.test_episodes == 0 {
             return Err("test_episodes must be at least 1, got 0".into());
         }
@@ -223,6 +240,13 @@ impl RunConfig {
         }
         Ok(())
     }
+}
+
+fn enum_name<E: Serialize>(e: &E) -> String {
+    serde_json::to_value(e)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default()
 }
 
 /// Physical parameters must be finite and positive.

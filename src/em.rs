@@ -1,35 +1,38 @@
 //! The Monte-Carlo EM trainer: risk-sensitive REINFORCE (the paper's Theorem 1).
 //!
-//! One iteration k, for every agent of a SIMD pack at once:
+//! One iteration k of one agent:
 //! 1. **E-step** — sample N episodes with θ^k and weight every step (eq. 8, or eq. 9 with
-//!    `weighting: trajectory`):
-//!    w_t = e^{βR_t} for β ≠ 0, and w_t = R_t for β = 0 (REINFORCE), where R_t is the
-//!    discounted reward-to-go. Optional log-space normalisation and baselines
-//!    ([`step_weights`]).
-//! 2. **M-step** — K gradient steps on L(θ) = Σ_{i,t} w_{i,t} log π_θ(a_{i,t}|s_{i,t})
+//!    `weighting: trajectory`): w_t = e^{βR_t} for β ≠ 0, and w_t = R_t for β = 0
+//!    (REINFORCE), where R_t is the discounted reward-to-go; optionally rescaled by a
+//!    constant power of two per run (`normalize`, [`step_weights`]).
+//! 2. **Baseline** — w − mean(w) or standardised over all N·T steps of the iteration.
+//! 3. **M-step** — K gradient steps on L(θ) = Σ_{i,t} w_{i,t} log π_θ(a_{i,t}|s_{i,t})
 //!    over that *fixed* sample, each recomputing log π under the current θ. β > 0 ascends
 //!    L (maximise log p(O), eq. 6); β < 0 descends it (minimise log p(O′), eq. 7); so the
-//!    step direction is sign(β)·∇L, and +∇L for β = 0.
+//!    step direction is sign(β)·∇L, and +∇L for β = 0. The step size α_k and Adam's bias
+//!    correction follow [`crate::optim::ScheduleUnit`] (per EM iteration by default).
 //!
 //! N = 1, K = 1 with SGD is exactly update (8) in its summed form
 //! θ ← θ + α·sign(β)·Σ_t e^{βR_t}∇log π(a_t|s_t) (`tests/em.rs` checks it to the bit).
+//! With `weighting: trajectory` the K-step M-step maximises the Monte-Carlo EM bound of
+//! that sample; the reward-to-go form (eq. 8) with K > 1 is not that bound's M-step.
 //!
-//! Layout: a *pack* of up to [`LANES`] agents runs one agent per lane, each with its own
-//! weights (lane-minor), its own β and seed, and its own random streams ([`crate::rng`]).
-//! Lanes never read each other's data, so a pack's results equal each agent run alone.
-//! With N = 1 (the paper's protocol) lanes run on their own clocks: a lane whose episode
-//! ends does its M-step at once (vectorised along the hidden units) and starts its next
-//! episode while the others keep stepping; with N > 1 the pack's E-steps and M-steps run in
-//! lockstep. Both give the same bits (`tests/lanes.rs`).
+//! Layout: one trainer ([`train_queue`]) for every N and K. L lane slots each run one
+//! agent, with its own weights, its own β and seed, its own optimiser and random streams
+//! ([`crate::rng`]), on its own clock: the environment and the policy's forward pass run
+//! for all L lanes at once (lane-minor SIMD, [`crate::policy`]); when a lane's N-th
+//! episode of an iteration ends, that lane alone does steps 1–3 above (the M-step
+//! vectorised along the hidden units, [`lane_m_step`]) and starts its next episode, and a
+//! lane whose agent is done takes the next agent of the queue. Lanes never read each
+//! other's data, so an agent's outcome equals that agent trained alone (`tests/lanes.rs`).
 
 use crate::cartpole::{reset_state, Batch, LanePhysics};
 use crate::config::{Baseline, Reduce, RunConfig, Status, Weighting};
-use crate::optim::{step_size, AdamParams, Optimizer};
+use crate::optim::{step_size, AdamParams, Optimizer, ScheduleUnit};
 use crate::policy::{self, Layout};
 use crate::real::Real;
 use crate::rng::{stream, Purpose, Stream};
 use crate::simd::{isa_dispatch, Isa};
-use ndarray::Array2;
 use rand_core::Rng;
 
 /// Agents per SIMD pack (f32 lanes: one AVX-512 register, two AVX2 registers).
@@ -47,46 +50,82 @@ pub fn reward_to_go(len: usize, gamma: f64) -> Vec<f64> {
     r
 }
 
+/// The largest discounted return an episode can have: R_max = Σ_{t<max_steps} γ^t (reward 1
+/// per step), accumulated exactly as [`reward_to_go`] accumulates R_0 of a full episode.
+pub fn max_return(max_steps: u32, gamma: f64) -> f64 {
+    let mut acc = 0.0;
+    for _ in 0..max_steps {
+        acc = 1.0 + gamma * acc;
+    }
+    acc
+}
+
+/// The exponent j of `normalize`'s constant rescale 2^{−j} for a run: j = round(β·R_max/ln 2)
+/// for β > 0 (so e^{βR}·2^{−j} ≤ e^{β(R − R_max)}·√2 ≤ √2 for every R ≤ R_max), 0 for β ≤ 0
+/// (e^{βR} ≤ 1 already). A power of two, so the rescale is exact in binary: see
+/// [`step_weights`].
+pub fn normalize_exponent(beta: f64, max_steps: u32, gamma: f64) -> i32 {
+    if beta > 0.0 {
+        (beta * max_return(max_steps, gamma) / std::f64::consts::LN_2).round() as i32
+    } else {
+        0
+    }
+}
+
 /// Weights of one agent's E-step batch: `rtg[i][t]` is episode i's reward-to-go.
 ///
-/// - β ≠ 0: w = e^{βR} (with `normalize`, e^{βR − logmeanexp(βR)} over the batch's steps,
-///   which cannot overflow or underflow for any β and, being a positive rescaling, changes
-///   nothing under Adam but ε-level effects);
+/// - β ≠ 0: w = e^{βR}·2^{−j}, where `norm_exp` j is fixed per run: 0 for raw weights, and
+///   [`normalize_exponent`] with `normalize` (issue 9 item 3): shifting every log-weight by
+///   the *same* constant j·ln 2 ≈ β·R_max makes `normalize` exactly a constant factor for
+///   the whole run. Computed as e^{βR} × 2^{−j} (the raw f64 weight times an exact power of
+///   two: the same bits scaled, barring subnormals) while e^{βR} is a finite f64, i.e.
+///   βR ≤ 709.78; beyond that as e^{βR − j·ln 2}, which stays ≤ √2.
 /// - β = 0: w = R (normalisation does not apply);
 /// - R is R_t (`RewardToGo`) or the whole return R_0 on every step (`Trajectory`);
 /// - then the baseline: w − mean(w), or (w − mean(w))/(std(w) + ε) with the unbiased std
 ///   and ε = f32::EPSILON as in PyTorch's REINFORCE example.
+///
+/// Finite range of raw weights (γ = 0.99, 200 steps: R ≤ R_max = 86.60): the trainer casts
+/// w to f32, so e^{βR} must stay below 3.4·10³⁸: β ≤ 88.72/86.60 = 1.024 (f32), and
+/// β ≤ 709.78/86.60 = 8.196 in f64. For β < 0 raw weights never overflow but underflow to
+/// 0 (no gradient) where βR < −103.3 (f32, subnormal) — every step of a full episode's first
+/// part for β < −1.19 — and βR < −745.1 in f64. With `normalize`, β > 0 weights lie in
+/// [e^{−βR_max}·2^{−1/2}, √2]: finite for every β, underflowing only for steps with small R.
 pub fn step_weights(
     rtg: &[Vec<f64>],
     beta: f64,
     weighting: Weighting,
-    normalize: bool,
+    norm_exp: i32,
     baseline: Baseline,
 ) -> Vec<Vec<f64>> {
     let ret = |ep: &Vec<f64>, t: usize| match weighting {
         Weighting::RewardToGo => ep[t],
         Weighting::Trajectory => ep[0],
     };
+    let shift = norm_exp as f64 * std::f64::consts::LN_2;
+    let weight = |x: f64| {
+        let e = x.exp();
+        if norm_exp == 0 {
+            e
+        } else if e.is_finite() {
+            // × 2^{−j} in factors that are normal f64s: exact unless the result is subnormal.
+            let (mut v, mut j) = (e, norm_exp);
+            while j > 1000 {
+                v *= 2f64.powi(-1000);
+                j -= 1000;
+            }
+            v * 2f64.powi(-j)
+        } else {
+            (x - shift).exp()
+        }
+    };
     let mut w: Vec<Vec<f64>> = if beta == 0.0 {
         rtg.iter()
             .map(|ep| (0..ep.len()).map(|t| ret(ep, t)).collect())
             .collect()
     } else {
-        let shift = if normalize {
-            let xs: Vec<f64> = rtg
-                .iter()
-                .flat_map(|ep| (0..ep.len()).map(move |t| beta * ret(ep, t)))
-                .collect();
-            log_mean_exp(&xs)
-        } else {
-            0.0
-        };
         rtg.iter()
-            .map(|ep| {
-                (0..ep.len())
-                    .map(|t| (beta * ret(ep, t) - shift).exp())
-                    .collect()
-            })
+            .map(|ep| (0..ep.len()).map(|t| weight(beta * ret(ep, t))).collect())
             .collect()
     };
     if baseline != Baseline::None {
@@ -122,6 +161,26 @@ pub fn log_mean_exp(xs: &[f64]) -> f64 {
     m + (s / xs.len() as f64).ln()
 }
 
+/// The run's `normalize` exponent (0 without `normalize`): see [`step_weights`].
+pub fn norm_exp(cfg: &RunConfig, beta: f64) -> i32 {
+    if cfg.normalize {
+        normalize_exponent(beta, cfg.max_steps, cfg.gamma)
+    } else {
+        0
+    }
+}
+
+/// Step size and Adam bias-correction index of a gradient step: `k` is the EM iteration,
+/// `taken` the optimiser's steps so far ([`crate::optim::ScheduleUnit`]).
+#[inline(always)]
+pub fn schedule_at(cfg: &RunConfig, k: usize, taken: u64) -> (f64, u64) {
+    let i = match cfg.schedule_unit {
+        ScheduleUnit::Iteration => k as u64,
+        ScheduleUnit::Step => taken,
+    };
+    (step_size(cfg.lr, cfg.schedule, cfg.lr_decay, i), i + 1)
+}
+
 /// The M-step direction's sign: sign(β), and +1 for REINFORCE (β = 0).
 pub fn direction_sign(beta: f64) -> f64 {
     if beta < 0.0 {
@@ -149,40 +208,6 @@ pub struct TrainOutcome {
     pub params: Vec<f64>,
     /// Real (alive) environment transitions during training.
     pub env_steps: u64,
-}
-
-/// Trajectory buffers of one E-step for a pack: N episodes × T steps, each element one
-/// value per lane. Dead steps (after a lane's episode ended) hold frozen states and zero
-/// weight, so they add exactly nothing to the gradient.
-struct Trajectories<T, const L: usize> {
-    obs: Array2<[[T; L]; 4]>,
-    right: Array2<[bool; L]>,
-    weight: Array2<[T; L]>,
-    /// Steps actually stored per episode (max over lanes).
-    span: Vec<usize>,
-    len: Vec<[u32; L]>,
-    /// The rollout's forward pass (see [`Record`]): `pre` at `((n·T) + t)·H + j`, `d` at
-    /// `n·T + t`.
-    pre: Vec<[T; L]>,
-    d: Vec<[T; L]>,
-}
-
-/// Where a rollout records episode row `n`: observations, actions, and the forward pass's
-/// hidden pre-activations (`pre`, H per step) and logit differences (`d`).
-///
-/// Why record the forward pass: θ does not change between the E-step rollout and the first
-/// M-step gradient, so that gradient needs exactly the activations the rollout computed —
-/// the same function on the same inputs, hence the same bits. Keeping them saves the
-/// M-step its forward pass (≈ a third of its work when K = 1). Cost: H + 1 lane vectors
-/// per step, 1.1 KiB per step for H = 16 and 16 lanes (≈ 220 KiB per episode of 200 steps).
-pub(crate) struct Record<'a, T, const L: usize> {
-    pub obs: &'a mut Array2<[[T; L]; 4]>,
-    pub right: &'a mut Array2<[bool; L]>,
-    /// Row n's pre-activations, step-major: step t's H units at `t·H ..`.
-    pub pre: &'a mut [[T; L]],
-    /// Row n's logit differences, one per step.
-    pub d: &'a mut [[T; L]],
-    pub n: usize,
 }
 
 /// Initial parameters of the agent with this seed (independent of β).
@@ -223,236 +248,74 @@ pub(crate) fn choose_actions<T: Real, const L: usize>(
     right
 }
 
-/// Run one episode per lane in lockstep with the current policy, recording into row `n` of
-/// the buffers when given. Each lane's stream is its own (seed, purpose, episode) stream:
-/// it first draws the reset state, then one uniform per step for the action.
-/// Returns each lane's episode length.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)] // compiled inside each ISA wrapper (see `crate::simd`)
-pub(crate) fn rollout<T: Real, const L: usize>(
-    lay: Layout,
-    params: &[[T; L]],
-    phys: &LanePhysics<T>,
-    max_steps: u32,
-    rngs: &mut [Stream; L],
-    greedy: bool,
-    pre: &mut [[T; L]],
-    mut record: Option<Record<'_, T, L>>,
-) -> ([u32; L], usize) {
-    let mut b = Batch::<T, L>::default();
-    for (l, rng) in rngs.iter_mut().enumerate() {
-        b.reset_lane(l, &reset_state(rng));
-    }
-    let mut t = 0usize;
-    while b.any_alive() {
-        let obs = [b.x, b.x_dot, b.theta, b.theta_dot];
-        let h = lay.hidden;
-        let pre_t = match record.as_mut() {
-            Some(rec) => &mut rec.pre[t * h..(t + 1) * h],
-            None => &mut *pre,
-        };
-        let d = policy::forward(lay, params, &obs, pre_t);
-        let right = choose_actions(&d, rngs, greedy);
-        if let Some(rec) = record.as_mut() {
-            rec.obs[[rec.n, t]] = obs;
-            rec.right[[rec.n, t]] = right;
-            rec.d[t] = d;
-        }
-        b.step(&right, phys, max_steps);
-        t += 1;
-    }
-    (b.steps, t)
+/// Training lane-steps of a pack: `computed` counts every lane of every environment step
+/// the pack took (L per step), `alive` those that advanced a training episode. Their ratio
+/// is the pack's lane occupancy; idle lanes (no agent left in the queue) and lanes waiting
+/// for nothing count as computed but not alive. M-step work is not counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LaneSteps {
+    pub alive: u64,
+    pub computed: u64,
 }
 
-/// Train a pack of agents that share `cfg` except for seed and β.
-///
-/// `agents.len()` may be below `L`: empty lanes replay the first agent and are dropped.
+impl LaneSteps {
+    pub fn add(&mut self, o: LaneSteps) {
+        self.alive += o.alive;
+        self.computed += o.computed;
+    }
+
+    /// alive / computed (1 when nothing was computed).
+    pub fn occupancy(&self) -> f64 {
+        if self.computed == 0 {
+            1.0
+        } else {
+            self.alive as f64 / self.computed as f64
+        }
+    }
+}
+
+/// Train agents that share `cfg` except for seed and β on L lanes: the agents form a
+/// queue, lane slots take the next one as soon as theirs is done ([`train_queue`]).
+/// Returns the outcomes in the order of `agents`; each is that of the agent trained alone.
 /// Runs on the best instruction set of this CPU ([`Isa::selected`]); the result is the same
 /// on every one ([`train_pack_on`]).
 pub fn train_pack<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<TrainOutcome> {
     train_pack_on::<L>(Isa::selected(), cfg, agents)
 }
 
-isa_dispatch! {
-    /// [`train_pack`] compiled for a given instruction set (bit-identical results on all).
-    pub fn train_pack_on<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<TrainOutcome>
-        => train_pack_body
-}
-
-#[inline(always)]
-fn train_pack_body<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<TrainOutcome> {
-    assert!(!agents.is_empty() && agents.len() <= L);
-    if cfg.episodes_per_iter == 1 {
-        train_pack_lanes::<L>(cfg, agents)
-    } else {
-        train_pack_lockstep_body::<L>(cfg, agents)
-    }
-}
-
-/// The lockstep trainer (every lane waits for the pack's longest episode before the
-/// M-step), which `train_pack` uses for N > 1, on the portable path, for any N. Kept public
-/// so that tests can check the per-lane-clock trainer (N = 1) against it to the bit.
-#[doc(hidden)]
-pub fn train_pack_lockstep<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<TrainOutcome> {
-    train_pack_lockstep_body::<L>(cfg, agents)
-}
-
-/// Lockstep E-step and M-step for a pack (any N): see [`train_pack_body`].
-#[inline(always)]
-fn train_pack_lockstep_body<const L: usize>(
+/// [`train_pack`] compiled for a given instruction set (bit-identical results on all).
+pub fn train_pack_on<const L: usize>(
+    isa: Isa,
     cfg: &RunConfig,
     agents: &[Agent],
 ) -> Vec<TrainOutcome> {
-    assert!(!agents.is_empty() && agents.len() <= L);
-    let lane_agent: [Agent; L] = std::array::from_fn(|l| agents[l.min(agents.len() - 1)]);
-    let lay = Layout::new(cfg.hidden as usize);
-    let np = lay.n_params();
-    let inits: [Vec<f64>; L] = std::array::from_fn(|l| initial_params(cfg, lane_agent[l].seed));
-    let mut params: Vec<[f32; L]> = policy::pack(&inits);
-    let mut opt = Optimizer::<f32, L>::new(
-        cfg.optimizer,
-        AdamParams {
-            beta1: cfg.adam_beta1,
-            beta2: cfg.adam_beta2,
-            eps: cfg.adam_eps,
-        },
-        np,
-    );
-    let phys = LanePhysics::<f32>::new(&cfg.train_model);
-    let n_ep = cfg.episodes_per_iter as usize;
-    let t_max = cfg.max_steps as usize;
-    let mut tr = Trajectories::<f32, L> {
-        obs: Array2::from_elem((n_ep, t_max), [[0.0; L]; 4]),
-        right: Array2::from_elem((n_ep, t_max), [false; L]),
-        weight: Array2::from_elem((n_ep, t_max), [0.0; L]),
-        span: vec![0; n_ep],
-        len: vec![[0; L]; n_ep],
-        pre: vec![[0.0; L]; n_ep * t_max * lay.hidden],
-        d: vec![[0.0; L]; n_ep * t_max],
-    };
-    let mut pre = vec![[0.0f32; L]; lay.hidden];
-    let mut grad = vec![[0.0f32; L]; np];
-    let mut lengths: [Vec<u32>; L] =
-        std::array::from_fn(|_| Vec::with_capacity(cfg.train_episodes as usize));
-    let mut diverged = [false; L];
-    let mut env_steps = [0u64; L];
-    let signs: [f32; L] = std::array::from_fn(|l| direction_sign(lane_agent[l].beta) as f32);
-
-    for k in 0..cfg.iterations() as usize {
-        // ---- E-step: sample N episodes with θ^k.
-        for n in 0..n_ep {
-            let episode = (k * n_ep + n) as u64;
-            let mut rngs: [Stream; L] =
-                std::array::from_fn(|l| stream(lane_agent[l].seed, Purpose::Train, episode));
-            let (len, span) = rollout(
-                lay,
-                &params,
-                &phys,
-                cfg.max_steps,
-                &mut rngs,
-                false,
-                &mut pre,
-                Some(Record {
-                    obs: &mut tr.obs,
-                    right: &mut tr.right,
-                    pre: &mut tr.pre[n * t_max * lay.hidden..(n + 1) * t_max * lay.hidden],
-                    d: &mut tr.d[n * t_max..(n + 1) * t_max],
-                    n,
-                }),
-            );
-            tr.len[n] = len;
-            tr.span[n] = span;
-        }
-        // Weights per lane (f64 scalar math, O(steps) — negligible next to the M-step).
-        for l in 0..L {
-            let rtg: Vec<Vec<f64>> = (0..n_ep)
-                .map(|n| reward_to_go(tr.len[n][l] as usize, cfg.gamma))
-                .collect();
-            let w = step_weights(
-                &rtg,
-                lane_agent[l].beta,
-                cfg.weighting,
-                cfg.normalize,
-                cfg.baseline,
-            );
-            let steps: usize = rtg.iter().map(|e| e.len()).sum();
-            let red = match cfg.reduce {
-                Reduce::Sum => 1.0,
-                Reduce::Mean => 1.0 / steps.max(1) as f64,
-            };
-            let finite = w.iter().flatten().all(|v| v.is_finite());
-            for (n, wn) in w.iter().enumerate() {
-                for t in 0..tr.span[n] {
-                    tr.weight[[n, t]][l] = wn.get(t).map_or(0.0, |&v| (v * red) as f32);
-                }
-                if !diverged[l] {
-                    lengths[l].push(tr.len[n][l]);
-                    env_steps[l] += tr.len[n][l] as u64;
-                }
-            }
-            diverged[l] |= !finite;
-        }
-        // ---- M-step: K gradient steps on the fixed sample.
-        let h = lay.hidden;
-        for m in 0..cfg.m_steps {
-            grad.iter_mut().for_each(|g| *g = [0.0; L]);
-            for n in 0..n_ep {
-                for t in 0..tr.span[n] {
-                    let obs = &tr.obs[[n, t]];
-                    let at = n * t_max + t;
-                    // First gradient step: θ is the rollout's θ, so its forward pass is the
-                    // one recorded (same bits). Later steps (K > 1) recompute it under the
-                    // updated θ.
-                    let (pre_t, d) = if m == 0 {
-                        (&tr.pre[at * h..(at + 1) * h], tr.d[at])
-                    } else {
-                        let d = policy::forward(lay, &params, obs, &mut pre);
-                        (&pre[..], d)
-                    };
-                    policy::accumulate_grad(
-                        lay,
-                        &params,
-                        obs,
-                        pre_t,
-                        &d,
-                        &tr.right[[n, t]],
-                        &tr.weight[[n, t]],
-                        &mut grad,
-                    );
-                }
-            }
-            for g in grad.iter_mut() {
-                for l in 0..L {
-                    g[l] *= signs[l];
-                }
-            }
-            let lr = step_size(cfg.lr, cfg.schedule, cfg.lr_decay, opt.steps_taken());
-            opt.ascend(&mut params, &grad, lr);
-            // Divergence guard: a lane whose gradient or parameters stop being finite is
-            // marked diverged; its later episodes are not recorded and it is not tested.
-            for (l, div) in diverged.iter_mut().enumerate() {
-                *div = *div
-                    || grad.iter().any(|g| !g[l].is_finite())
-                    || params.iter().any(|p| !p[l].is_finite());
-            }
-        }
-    }
-    (0..agents.len())
-        .map(|l| TrainOutcome {
-            lengths: std::mem::take(&mut lengths[l]),
-            status: if diverged[l] {
-                Status::Diverged
-            } else {
-                Status::Ok
-            },
-            params: if diverged[l] {
-                Vec::new()
-            } else {
-                policy::unpack_lane(&params, l)
-            },
-            env_steps: env_steps[l],
-        })
+    let mut it = agents.iter().copied().enumerate();
+    let mut outs: Vec<Option<TrainOutcome>> = vec![None; agents.len()];
+    train_queue_on::<L>(isa, cfg, &mut || it.next(), &mut |i, o| outs[i] = Some(o));
+    outs.into_iter()
+        .map(|o| o.expect("every queued agent finishes"))
         .collect()
+}
+
+/// Train every agent `next` yields (an id and the agent) on L lane slots; `done(id, outcome)`
+/// is called as each finishes (in order of finishing, which depends on the other agents;
+/// the outcome does not). Returns the training lane-step counts. Best instruction set of
+/// this CPU, same bits on every one ([`train_queue_on`]).
+pub fn train_queue<const L: usize>(
+    cfg: &RunConfig,
+    next: &mut dyn FnMut() -> Option<(usize, Agent)>,
+    done: &mut dyn FnMut(usize, TrainOutcome),
+) -> LaneSteps {
+    train_queue_on::<L>(Isa::selected(), cfg, next, done)
+}
+
+isa_dispatch! {
+    /// [`train_queue`] compiled for a given instruction set (bit-identical results on all).
+    pub fn train_queue_on<const L: usize>(
+        cfg: &RunConfig,
+        next: &mut dyn FnMut() -> Option<(usize, Agent)>,
+        done: &mut dyn FnMut(usize, TrainOutcome)
+    ) -> LaneSteps => train_queue_body
 }
 
 /// Scratch of one lane's M-step in the single-agent, unit-major layout: parameters and
@@ -503,7 +366,10 @@ impl<T: Real> LaneScratch<T> {
 /// Per parameter the operations and their order are exactly those of
 /// [`policy::forward`] / [`policy::accumulate_grad`] on that agent's lane (grad += term in
 /// step order, the same term expressions), only vectorised along the hidden units instead
-/// of along agents; so the result has the same bits as the lockstep M-step.
+/// of along agents; so the result has the same bits as a lane-minor M-step over the pack
+/// (the lockstep trainer this replaced, `tests/lanes.rs`). The sample is the iteration's N
+/// episodes back to back (episode n outer, step t inner: the accumulation order of the
+/// gradient). `k` is the EM iteration (the schedule, [`schedule_at`]).
 #[inline(always)]
 #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
 fn lane_m_step<T: Real>(
@@ -517,6 +383,7 @@ fn lane_m_step<T: Real>(
     d0: &[T],
     w: &[T],
     s: &mut LaneScratch<T>,
+    k: usize,
 ) -> bool {
     for m in 0..cfg.m_steps {
         if lay.hidden == 16 {
@@ -528,8 +395,8 @@ fn lane_m_step<T: Real>(
         for g in grad.iter_mut() {
             g[0] *= sign;
         }
-        let lr = step_size(cfg.lr, cfg.schedule, cfg.lr_decay, opt.steps_taken());
-        opt.ascend(p, grad, lr);
+        let (lr, t) = schedule_at(cfg, k, opt.steps_taken());
+        opt.ascend_at(p, grad, lr, t);
         if grad.iter().any(|g| !g[0].is_finite()) || p.iter().any(|v| !v[0].is_finite()) {
             return true;
         }
@@ -752,138 +619,212 @@ fn lane_grad_fixed<T: Real, const H: usize>(
     grad[lay.b2(1)][0] = gb21;
 }
 
-/// [`train_pack_body`] for N = 1 with per-lane clocks: every lane runs its own agent's
-/// episodes back to back; when lane l's episode ends, lane l does its E-step weights, its
-/// M-step ([`lane_m_step`]) and its optimiser step at once and starts its next episode,
-/// while the other lanes keep stepping. Each agent goes through the same sequence of
-/// operations as in the lockstep loop (its episode k draws from its stream (seed, train, k)
-/// with θ^k), so the results are the same bits; lanes just stop waiting for the pack's
-/// longest episode. A lane whose agent diverged stops (nothing it would compute later is
-/// reported), and lanes beyond `agents.len()` never run.
+/// One lane's agent while it trains: its own parameters (single-agent layout), optimiser,
+/// and the record of what it has done so far.
+struct LaneAgent {
+    id: usize,
+    agent: Agent,
+    sign: f32,
+    norm_exp: i32,
+    params: Vec<[f32; 1]>,
+    opt: Optimizer<f32, 1>,
+    lengths: Vec<u32>,
+    env_steps: u64,
+    /// Training episodes finished (= index of the episode the lane is running).
+    episode: usize,
+}
+
+impl LaneAgent {
+    fn outcome(self, diverged: bool) -> TrainOutcome {
+        TrainOutcome {
+            lengths: self.lengths,
+            status: if diverged {
+                Status::Diverged
+            } else {
+                Status::Ok
+            },
+            params: if diverged {
+                Vec::new()
+            } else {
+                self.params.iter().map(|v| v[0].to_f64()).collect()
+            },
+            env_steps: self.env_steps,
+        }
+    }
+}
+
+/// The per-lane-clock trainer behind [`train_queue`], for any N and K.
+///
+/// Every lane runs its own agent's episodes back to back on its own clock. When lane l's
+/// episode ends it is stored in the lane's iteration buffer; when that makes N episodes,
+/// lane l does its iteration at once, top to bottom:
+/// 1. E-step weights over its N episodes ([`step_weights`]: batch baselines see all N);
+/// 2. M-step: K gradient and optimiser steps on that fixed sample ([`lane_m_step`]),
+///    accumulating the gradient in episode order, step order within an episode;
+/// 3. its next episode (θ^{k+1}), or, if the agent is done or diverged, the next agent
+///    from the queue (fresh parameters, fresh optimiser, its own streams).
+///
+/// An agent goes through the same operations whatever its lane and whatever else trains
+/// beside it (its episode e draws from (seed, train, e) with θ^{⌊e/N⌋}), so its outcome is
+/// that of the agent trained alone; the lanes only stop waiting for each other.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)]
-fn train_pack_lanes<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> Vec<TrainOutcome> {
-    let n = agents.len();
-    let lane_agent: [Agent; L] = std::array::from_fn(|l| agents[l.min(n - 1)]);
+fn train_queue_body<const L: usize>(
+    cfg: &RunConfig,
+    next: &mut dyn FnMut() -> Option<(usize, Agent)>,
+    done: &mut dyn FnMut(usize, TrainOutcome),
+) -> LaneSteps {
     let lay = Layout::new(cfg.hidden as usize);
     let np = lay.n_params();
-    let inits: [Vec<f64>; L] = std::array::from_fn(|l| initial_params(cfg, lane_agent[l].seed));
-    let mut params: Vec<[f32; L]> = policy::pack(&inits);
     let adam = AdamParams {
         beta1: cfg.adam_beta1,
         beta2: cfg.adam_beta2,
         eps: cfg.adam_eps,
     };
-    let mut lane_params: Vec<Vec<[f32; 1]>> = (0..n)
-        .map(|l| inits[l].iter().map(|&v| [v as f32]).collect())
-        .collect();
-    let mut opts: Vec<Optimizer<f32, 1>> = (0..n)
-        .map(|_| Optimizer::new(cfg.optimizer, adam, np))
-        .collect();
-    let mut scratch = LaneScratch::<f32>::new(lay);
-    scratch.c = vec![0.0; cfg.max_steps as usize];
-    let phys = LanePhysics::<f32>::new(&cfg.train_model);
+    let n_ep = cfg.episodes_per_iter as usize;
     let t_max = cfg.max_steps as usize;
     let iters = cfg.iterations() as usize;
-    let mut obs_buf = vec![[0.0f32; 4]; L * t_max];
-    let mut right_buf = vec![false; L * t_max];
-    let mut d_buf = vec![0.0f32; L * t_max];
-    let mut w_buf = vec![0.0f32; t_max];
+    // Lane l's iteration buffer: its N episodes' steps back to back at `l·cap ..`.
+    let cap = n_ep * t_max;
+    let phys = LanePhysics::<f32>::new(&cfg.train_model);
+    let mut scratch = LaneScratch::<f32>::new(lay);
+    scratch.c = vec![0.0; cap];
+    let mut obs_buf = vec![[0.0f32; 4]; L * cap];
+    let mut right_buf = vec![false; L * cap];
+    let mut d_buf = vec![0.0f32; L * cap];
+    let mut w_buf = vec![0.0f32; cap];
+    let mut fill = [0usize; L];
     let mut pre = vec![[0.0f32; L]; lay.hidden];
-    let mut lengths: Vec<Vec<u32>> = (0..n).map(|_| Vec::with_capacity(iters)).collect();
-    let mut diverged = vec![false; n];
-    let mut env_steps = vec![0u64; n];
-    let signs: [f32; L] = std::array::from_fn(|l| direction_sign(lane_agent[l].beta) as f32);
-
+    let mut params: Vec<[f32; L]> = vec![[0.0; L]; np];
+    let mut lanes: Vec<Option<LaneAgent>> = (0..L).map(|_| None).collect();
+    let mut rngs: [Stream; L] = std::array::from_fn(|_| stream(0, Purpose::Train, 0));
     let mut b = Batch::<f32, L>::default();
-    let mut rngs: [Stream; L] =
-        std::array::from_fn(|l| stream(lane_agent[l].seed, Purpose::Train, 0));
-    let mut episode = [0usize; L];
-    if iters > 0 {
-        for (l, rng) in rngs.iter_mut().enumerate().take(n) {
-            b.reset_lane(l, &reset_state(rng));
+    let mut counts = LaneSteps::default();
+
+    // Put the queue's next agent into lane l (or leave the lane idle), starting episode 0.
+    let load = |l: usize,
+                lanes: &mut Vec<Option<LaneAgent>>,
+                params: &mut Vec<[f32; L]>,
+                rngs: &mut [Stream; L],
+                b: &mut Batch<f32, L>,
+                next: &mut dyn FnMut() -> Option<(usize, Agent)>,
+                done: &mut dyn FnMut(usize, TrainOutcome)| {
+        while let Some((id, agent)) = next() {
+            if iters == 0 {
+                done(
+                    id,
+                    TrainOutcome {
+                        lengths: Vec::new(),
+                        status: Status::Ok,
+                        params: initial_params(cfg, agent.seed),
+                        env_steps: 0,
+                    },
+                );
+                continue;
+            }
+            let init = initial_params(cfg, agent.seed);
+            for (pp, &v) in params.iter_mut().zip(&init) {
+                pp[l] = <f32 as Real>::from_f64(v);
+            }
+            rngs[l] = stream(agent.seed, Purpose::Train, 0);
+            b.reset_lane(l, &reset_state(&mut rngs[l]));
+            lanes[l] = Some(LaneAgent {
+                id,
+                agent,
+                sign: direction_sign(agent.beta) as f32,
+                norm_exp: norm_exp(cfg, agent.beta),
+                params: init.iter().map(|&v| [<f32 as Real>::from_f64(v)]).collect(),
+                opt: Optimizer::new(cfg.optimizer, adam, np),
+                lengths: Vec::with_capacity(cfg.train_episodes as usize),
+                env_steps: 0,
+                episode: 0,
+            });
+            return;
         }
+        lanes[l] = None;
+    };
+    for l in 0..L {
+        load(l, &mut lanes, &mut params, &mut rngs, &mut b, next, done);
     }
+
     while b.any_alive() {
         let obs = [b.x, b.x_dot, b.theta, b.theta_dot];
         let d = policy::forward(lay, &params, &obs, &mut pre);
         let right = choose_actions(&d, &mut rngs, false);
         for l in 0..L {
             if b.alive[l] {
-                let at = l * t_max + b.steps[l] as usize;
+                let at = l * cap + fill[l] + b.steps[l] as usize;
                 obs_buf[at] = [obs[0][l], obs[1][l], obs[2][l], obs[3][l]];
                 right_buf[at] = right[l];
                 d_buf[at] = d[l];
             }
         }
         let was_alive = b.alive;
-        b.step(&right, &phys, cfg.max_steps);
-        for l in 0..n {
+        counts.alive += b.step(&right, &phys, cfg.max_steps) as u64;
+        counts.computed += L as u64;
+        for l in 0..L {
             if !was_alive[l] || b.alive[l] {
                 continue;
             }
-            // ---- Lane l's episode k ended: E-step weights, M-step, next episode.
+            let la = lanes[l].as_mut().expect("a running lane has an agent");
             let len = b.steps[l] as usize;
-            let rtg = [reward_to_go(len, cfg.gamma)];
-            let w = step_weights(
-                &rtg,
-                lane_agent[l].beta,
-                cfg.weighting,
-                cfg.normalize,
-                cfg.baseline,
-            );
-            let red = match cfg.reduce {
-                Reduce::Sum => 1.0,
-                Reduce::Mean => 1.0 / len.max(1) as f64,
-            };
-            for t in 0..len {
-                w_buf[t] = (w[0][t] * red) as f32;
-            }
-            lengths[l].push(len as u32);
-            env_steps[l] += len as u64;
-            let finite = w[0].iter().all(|v| v.is_finite());
-            let base = l * t_max;
-            let div = !finite
-                || lane_m_step(
-                    lay,
-                    cfg,
-                    signs[l],
-                    &mut lane_params[l],
-                    &mut opts[l],
-                    &obs_buf[base..base + len],
-                    &right_buf[base..base + len],
-                    &d_buf[base..base + len],
-                    &w_buf[..len],
-                    &mut scratch,
+            la.lengths.push(len as u32);
+            la.env_steps += len as u64;
+            la.episode += 1;
+            fill[l] += len;
+            if la.episode % n_ep == 0 {
+                // ---- Lane l's iteration k: E-step weights, baseline, M-step.
+                let k = la.episode / n_ep - 1;
+                let rtg: Vec<Vec<f64>> = la.lengths[la.lengths.len() - n_ep..]
+                    .iter()
+                    .map(|&n| reward_to_go(n as usize, cfg.gamma))
+                    .collect();
+                let w = step_weights(
+                    &rtg,
+                    la.agent.beta,
+                    cfg.weighting,
+                    la.norm_exp,
+                    cfg.baseline,
                 );
-            if div {
-                diverged[l] = true;
-                continue;
+                let steps = fill[l];
+                let red = match cfg.reduce {
+                    Reduce::Sum => 1.0,
+                    Reduce::Mean => 1.0 / steps.max(1) as f64,
+                };
+                for (wt, &v) in w_buf.iter_mut().zip(w.iter().flatten()) {
+                    *wt = (v * red) as f32;
+                }
+                let finite = w.iter().flatten().all(|v| v.is_finite());
+                let base = l * cap;
+                fill[l] = 0;
+                let diverged = !finite
+                    || lane_m_step(
+                        lay,
+                        cfg,
+                        la.sign,
+                        &mut la.params,
+                        &mut la.opt,
+                        &obs_buf[base..base + steps],
+                        &right_buf[base..base + steps],
+                        &d_buf[base..base + steps],
+                        &w_buf[..steps],
+                        &mut scratch,
+                        k,
+                    );
+                if diverged || la.episode == iters * n_ep {
+                    let la = lanes[l].take().expect("lane has an agent");
+                    let id = la.id;
+                    done(id, la.outcome(diverged));
+                    load(l, &mut lanes, &mut params, &mut rngs, &mut b, next, done);
+                    continue;
+                }
+                for (pp, v) in params.iter_mut().zip(&la.params) {
+                    pp[l] = v[0];
+                }
             }
-            for (pp, v) in params.iter_mut().zip(&lane_params[l]) {
-                pp[l] = v[0];
-            }
-            episode[l] += 1;
-            if episode[l] < iters {
-                rngs[l] = stream(lane_agent[l].seed, Purpose::Train, episode[l] as u64);
-                b.reset_lane(l, &reset_state(&mut rngs[l]));
-            }
+            rngs[l] = stream(la.agent.seed, Purpose::Train, la.episode as u64);
+            b.reset_lane(l, &reset_state(&mut rngs[l]));
         }
     }
-    (0..n)
-        .map(|l| TrainOutcome {
-            lengths: std::mem::take(&mut lengths[l]),
-            status: if diverged[l] {
-                Status::Diverged
-            } else {
-                Status::Ok
-            },
-            params: if diverged[l] {
-                Vec::new()
-            } else {
-                lane_params[l].iter().map(|v| v[0].to_f64()).collect()
-            },
-            env_steps: env_steps[l],
-        })
-        .collect()
+    counts
 }

@@ -7,7 +7,14 @@
 //! The paper says only "Adam with decaying step sizes". The default here is the
 //! stochastic-approximation form α_k = α/(1 + a·k) that the authors' public code uses,
 //! with a = 0.001 (α halves over the paper's 1000 updates); `constant` and `exponential`
-//! (α·γᵏ) are the alternatives. k counts M-step gradient steps from 0.
+//! (α·γᵏ) are the alternatives.
+//!
+//! What k counts is [`ScheduleUnit`] (grid key `schedule_unit`): with `iteration` (the
+//! default) k is the EM iteration, from 0, and all K gradient steps of iteration k use α_k
+//! *and* Adam bias-correction index t = k + 1 (the moments m, v are still updated K times);
+//! so K does not change the step-size trajectory. With `step`, k counts gradient steps
+//! (the i-th step overall uses α_i and t = i + 1), so K > 1 decays α K times faster. For
+//! K = 1 the two are the same computation.
 
 use crate::real::Real;
 use serde::{Deserialize, Serialize};
@@ -30,6 +37,16 @@ pub enum Schedule {
     Exponential,
     /// α_k = α / (1 + decay · k).
     Inverse,
+}
+
+/// What the schedule's k and Adam's bias-correction counter count.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScheduleUnit {
+    /// EM iterations: the K steps of iteration k share α_k and bias correction k + 1.
+    Iteration,
+    /// Gradient steps (K per iteration).
+    Step,
 }
 
 /// α_k for step k.
@@ -90,9 +107,18 @@ impl<T: Real, const L: usize> Optimizer<T, L> {
         self.t
     }
 
-    /// θ ← θ + update(g) with step size `lr` for this step.
+    /// θ ← θ + update(g) with step size `lr` for this step, Adam's bias correction at
+    /// index `steps_taken() + 1`.
     #[inline(always)] // compiled inside each ISA wrapper (see `crate::simd`)
     pub fn ascend(&mut self, params: &mut [[T; L]], g: &[[T; L]], lr: f64) {
+        let t = self.t + 1;
+        self.ascend_at(params, g, lr, t);
+    }
+
+    /// [`Optimizer::ascend`] with Adam's bias correction at index `t` ≥ 1 (the EM iteration
+    /// plus one under [`ScheduleUnit::Iteration`]).
+    #[inline(always)]
+    pub fn ascend_at(&mut self, params: &mut [[T; L]], g: &[[T; L]], lr: f64, t: u64) {
         self.t += 1;
         match self.kind {
             OptimizerKind::Sgd => {
@@ -105,8 +131,8 @@ impl<T: Real, const L: usize> Optimizer<T, L> {
             }
             OptimizerKind::Adam => {
                 let AdamParams { beta1, beta2, eps } = self.adam;
-                let bc1 = 1.0 - beta1.powi(self.t as i32);
-                let bc2 = 1.0 - beta2.powi(self.t as i32);
+                let bc1 = 1.0 - beta1.powi(t as i32);
+                let bc2 = 1.0 - beta2.powi(t as i32);
                 let step = T::from_f64(lr / bc1);
                 let bc2_sqrt = T::from_f64(bc2.sqrt());
                 let (b1, b2) = (T::from_f64(beta1), T::from_f64(beta2));

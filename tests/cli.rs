@@ -477,3 +477,50 @@ fn parquet_footers_carry_version_axes_and_resolved_config() {
     let out = run_into(&own, &a, &[]);
     ok(&out);
 }
+
+/// Issue 9 item 5: eq. 9 weighting with one episode per iteration gives every step the
+/// same weight, which a batch baseline removes, so such runs cannot learn: refused at the
+/// edge (exit 2, the file, the run and the reason, nothing written). With N = 2 the same
+/// keys are accepted, and so is trajectory + normalize + N = 1 (`normalize` is a constant
+/// rescale for the whole run, so the weight still varies from episode to episode).
+#[test]
+fn trajectory_weighting_with_one_episode_and_a_batch_baseline_is_refused() {
+    let t = tempfile::tempdir().unwrap();
+    for baseline in ["batch_mean", "standardize"] {
+        let text = TINY.replace(
+            "baseline: standardize",
+            &format!("baseline: {baseline}\n  weighting: trajectory"),
+        );
+        let g = grid_file(t.path(), "bad.yaml", &text);
+        let out_dir = t.path().join("never");
+        let out = run_into(&g, &out_dir, &[]);
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        for n in [
+            "bad.yaml",
+            "run 0",
+            &format!("baseline: {baseline}"),
+            "weighting: trajectory",
+            "episodes_per_iter: 1",
+            "cannot learn",
+        ] {
+            assert!(err.contains(n), "expected {n:?} in {err}");
+        }
+        assert!(!out_dir.exists(), "nothing written");
+        assert_eq!(rsem(&["grid", &g]).status.code(), Some(2));
+    }
+    for ok_text in [
+        TINY.replace(
+            "baseline: standardize",
+            "baseline: standardize\n  weighting: trajectory\n  episodes_per_iter: 2",
+        ),
+        TINY.replace(
+            "baseline: standardize",
+            "weighting: trajectory\n  normalize: true",
+        ),
+    ] {
+        let g = grid_file(t.path(), "fine.yaml", &ok_text);
+        let v = rsem(&["grid", &g]);
+        assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
+    }
+}

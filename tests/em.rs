@@ -29,7 +29,8 @@ use rand_core::Rng;
 use rsem::cartpole::{reset_state, Batch, LanePhysics, Physics};
 use rsem::config::{Baseline, Reduce, RunConfig, Status, Weighting};
 use rsem::em::{
-    initial_params, reward_to_go, step_weights, train_pack, Agent, TrainOutcome, LANES,
+    initial_params, max_return, normalize_exponent, reward_to_go, step_weights, train_pack, Agent,
+    TrainOutcome, LANES,
 };
 use rsem::evaluate::test_pack;
 use rsem::optim::{OptimizerKind, Schedule};
@@ -69,14 +70,14 @@ fn step_weights_by_hand() {
     let rtg = vec![reward_to_go(3, 0.5)]; // [1.75, 1.5, 1]
     let none = Baseline::None;
     // β > 0: e^{βR_t}.
-    let w = step_weights(&rtg, 0.4, Weighting::RewardToGo, false, none);
+    let w = step_weights(&rtg, 0.4, Weighting::RewardToGo, 0, none);
     let want: Vec<f64> = [1.75f64, 1.5, 1.0]
         .iter()
         .map(|r| (0.4 * r).exp())
         .collect();
     assert_eq!(w, vec![want]);
     // β < 0: e^{βR_t}, largest on the last step.
-    let w = step_weights(&rtg, -2.0, Weighting::RewardToGo, false, none);
+    let w = step_weights(&rtg, -2.0, Weighting::RewardToGo, 0, none);
     let want: Vec<f64> = [1.75f64, 1.5, 1.0]
         .iter()
         .map(|r| (-2.0 * r).exp())
@@ -84,13 +85,13 @@ fn step_weights_by_hand() {
     assert_eq!(w, vec![want]);
     assert!(w[0][2] > w[0][1] && w[0][1] > w[0][0]);
     // β = 0: REINFORCE, w = R_t (normalisation does not apply).
-    for normalize in [false, true] {
-        let w = step_weights(&rtg, 0.0, Weighting::RewardToGo, normalize, none);
+    for norm_exp in [0, 3] {
+        let w = step_weights(&rtg, 0.0, Weighting::RewardToGo, norm_exp, none);
         assert_eq!(w, vec![vec![1.75, 1.5, 1.0]]);
     }
     // Eq. (9): trajectory weighting, the whole return on every step.
     let two = vec![reward_to_go(3, 0.5), reward_to_go(2, 0.5)]; // R_0 = 1.75 and 1.5
-    let w = step_weights(&two, 0.4, Weighting::Trajectory, false, none);
+    let w = step_weights(&two, 0.4, Weighting::Trajectory, 0, none);
     assert_eq!(
         w,
         vec![
@@ -98,67 +99,60 @@ fn step_weights_by_hand() {
             vec![(0.4f64 * 1.5).exp(); 2]
         ]
     );
-    let w = step_weights(&two, 0.0, Weighting::Trajectory, false, none);
+    let w = step_weights(&two, 0.0, Weighting::Trajectory, 0, none);
     assert_eq!(w, vec![vec![1.75; 3], vec![1.5; 2]]);
     // Shapes follow the episodes.
-    let w = step_weights(
-        &two,
-        -1.0,
-        Weighting::RewardToGo,
-        true,
-        Baseline::Standardize,
-    );
+    let w = step_weights(&two, -1.0, Weighting::RewardToGo, 2, Baseline::Standardize);
     assert_eq!(w.iter().map(|e| e.len()).collect::<Vec<_>>(), vec![3, 2]);
 }
 
 #[test]
-fn normalized_weights_are_finite_and_equal_the_ratio() {
-    // γ = 1 and 200-step returns: e^{5·200} overflows, e^{−5·200} underflows; in log space
-    // every weight is finite and their mean is 1.
+fn normalized_weights_are_the_raw_weights_times_a_constant_power_of_two() {
+    // R_max for 200 steps: Σ_{t<200} γ^t, exactly R_0 of a full episode.
+    assert_eq!(max_return(200, 0.99), reward_to_go(200, 0.99)[0]);
+    assert_eq!(max_return(200, 1.0), 200.0);
+    // j = round(β·R_max / ln 2) for β > 0, 0 for β ≤ 0.
+    assert_eq!(normalize_exponent(0.01, 200, 0.99), 1); // 0.866 / 0.693 = 1.25
+    assert_eq!(normalize_exponent(5.0, 200, 0.99), 625); // 433.0 / 0.693 = 624.7
+    assert_eq!(normalize_exponent(-5.0, 200, 0.99), 0);
+    assert_eq!(normalize_exponent(0.0, 200, 0.99), 0);
     for weighting in [Weighting::RewardToGo, Weighting::Trajectory] {
-        let rtg = vec![
-            reward_to_go(200, 1.0),
-            reward_to_go(37, 1.0),
-            reward_to_go(1, 1.0),
-        ];
-        for beta in [5.0, -5.0] {
-            let raw = step_weights(&rtg, beta, weighting, false, Baseline::None);
-            assert!(
-                raw.iter().flatten().any(|v| !v.is_finite() || *v == 0.0),
-                "γ=1 should overflow/underflow raw"
-            );
-            let w = step_weights(&rtg, beta, weighting, true, Baseline::None);
-            let flat: Vec<f64> = w.iter().flatten().copied().collect();
-            assert!(
-                flat.iter().all(|v| v.is_finite() && *v >= 0.0),
-                "β={beta}: {flat:?}"
-            );
-            let mean = flat.iter().sum::<f64>() / flat.len() as f64;
-            assert!(close(mean, 1.0, 1e-12), "β={beta}: mean {mean}");
-        }
-        // γ = 0.99: R ≤ 86.6, e^{±5R} finite, so the normalised weights can be compared with
-        // the ratio e^{βR}/mean(e^{βR}) computed directly.
+        // γ = 0.99: e^{βR} is a finite f64 for |β| ≤ 5, and the normalised weight is that
+        // raw weight times 2^{−j}, bit for bit: the same constant for every step, episode
+        // and iteration of the run.
         let rtg = vec![
             reward_to_go(200, 0.99),
             reward_to_go(37, 0.99),
             reward_to_go(1, 0.99),
         ];
-        for beta in [5.0, -5.0, 0.01, -0.3] {
-            let raw = step_weights(&rtg, beta, weighting, false, Baseline::None);
-            let flat: Vec<f64> = raw.iter().flatten().copied().collect();
-            assert!(flat.iter().all(|v| v.is_finite() && *v > 0.0));
-            let mean = flat.iter().sum::<f64>() / flat.len() as f64;
-            let w = step_weights(&rtg, beta, weighting, true, Baseline::None);
+        for beta in [5.0, 0.3, 0.01, -0.3, -5.0] {
+            let j = normalize_exponent(beta, 200, 0.99);
+            let raw = step_weights(&rtg, beta, weighting, 0, Baseline::None);
+            let w = step_weights(&rtg, beta, weighting, j, Baseline::None);
             for (n, ep) in w.iter().enumerate() {
                 for (t, v) in ep.iter().enumerate() {
-                    assert!(
-                        close(*v, raw[n][t] / mean, 1e-11),
-                        "β={beta} ep {n} t {t}: {v} vs {}",
-                        raw[n][t] / mean
-                    );
+                    let want = raw[n][t] * 2f64.powi(-j);
+                    assert_eq!(v.to_bits(), want.to_bits(), "β={beta} ep {n} t {t}");
+                    assert!(*v <= 2f64.sqrt() * (1.0 + 1e-12), "β={beta}: {v}");
                 }
             }
         }
+        // γ = 1: e^{5·200} overflows f64; normalised, every weight is finite and ≤ √2, and
+        // the full episode's first step (R = R_max) weighs e^{5·200 − j·ln 2} ≈ 1.
+        let rtg = vec![reward_to_go(200, 1.0), reward_to_go(37, 1.0)];
+        let raw = step_weights(&rtg, 5.0, weighting, 0, Baseline::None);
+        assert!(raw.iter().flatten().any(|v| !v.is_finite()));
+        let j = normalize_exponent(5.0, 200, 1.0);
+        let w = step_weights(&rtg, 5.0, weighting, j, Baseline::None);
+        assert!(w
+            .iter()
+            .flatten()
+            .all(|v| v.is_finite() && *v >= 0.0 && *v <= 2f64.sqrt() * (1.0 + 1e-12)));
+        assert!(close(
+            w[0][0],
+            (1000.0 - j as f64 * std::f64::consts::LN_2).exp(),
+            1e-12
+        ));
     }
 }
 
@@ -170,7 +164,7 @@ fn baselines() {
         reward_to_go(200, 0.99),
     ];
     for beta in [0.0, 0.02, -0.05] {
-        for normalize in [false, true] {
+        for normalize in [0, normalize_exponent(beta, 200, 0.99)] {
             let plain = step_weights(&rtg, beta, Weighting::RewardToGo, normalize, Baseline::None);
             let flat: Vec<f64> = plain.iter().flatten().copied().collect();
             let n = flat.len() as f64;
@@ -214,7 +208,7 @@ fn baselines() {
         &[vec![3.0, 3.0, 3.0]],
         0.0,
         Weighting::RewardToGo,
-        false,
+        0,
         Baseline::Standardize,
     );
     assert_eq!(w, vec![vec![0.0; 3]]);
@@ -232,13 +226,14 @@ proptest! {
     ) {
         let weighting = if traj { Weighting::Trajectory } else { Weighting::RewardToGo };
         let rtg: Vec<Vec<f64>> = lens.iter().map(|&l| reward_to_go(l, gamma)).collect();
-        let w = step_weights(&rtg, beta, weighting, true, Baseline::None);
+        // Episodes of at most 200 steps: R ≤ R_max(200, γ), so every weight is ≤ √2.
+        let j = normalize_exponent(beta, 200, gamma);
+        let w = step_weights(&rtg, beta, weighting, j, Baseline::None);
         let flat: Vec<f64> = w.iter().flatten().copied().collect();
         prop_assert_eq!(flat.len(), lens.iter().sum::<usize>());
         prop_assert!(flat.iter().all(|v| v.is_finite() && *v >= 0.0));
         if beta != 0.0 {
-            let mean = flat.iter().sum::<f64>() / flat.len() as f64;
-            prop_assert!((mean - 1.0).abs() <= 1e-9, "mean {}", mean);
+            prop_assert!(flat.iter().all(|v| *v <= 2f64.sqrt() * (1.0 + 1e-12)), "{:?}", flat);
         }
         // Baselines: the sum is 0 up to rounding *of the weights before the baseline* (with
         // trajectory weighting and β = 0 all weights are equal and w − mean(w) is pure
@@ -252,7 +247,7 @@ proptest! {
             (Baseline::BatchMean, 1.0),
             (Baseline::Standardize, 1.0 / (std + f32::EPSILON as f64)),
         ] {
-            let b = step_weights(&rtg, beta, weighting, true, baseline);
+            let b = step_weights(&rtg, beta, weighting, j, baseline);
             let bf: Vec<f64> = b.iter().flatten().copied().collect();
             prop_assert!(bf.iter().all(|v| v.is_finite()));
             let sum: f64 = bf.iter().sum();
@@ -1055,4 +1050,142 @@ fn every_isa_path_gives_the_portable_bits() {
             );
         }
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// normalize (a constant rescale) and schedule_unit (issue 9 items 3 and 4)
+// ---------------------------------------------------------------------------------------
+
+/// With `normalize` every weight of the run is the raw weight times the same power of two
+/// 2^{−j} (j = round(β·R_max/ln 2)), so the whole M-step gradient is the raw one times
+/// 2^{−j}, exactly. SGD with α·2^j then takes exactly the raw run's steps (same bits); Adam
+/// is invariant to that scale except through ε (√v̂ + ε): with ε far below every √v̂ it
+/// gives the raw run's bits for the whole run, and with the default ε = 1e-8 the first 20
+/// training episodes are still the same at β = ±0.01 (for β < 0, j = 0: normalize is the
+/// raw computation).
+#[test]
+fn normalize_is_an_exact_constant_rescale_of_the_gradient() {
+    let base = RunConfig {
+        train_episodes: 60,
+        ..RunConfig::default()
+    };
+    let agents: Vec<Agent> = [0.01, 0.3, -0.01, -0.3, 0.0]
+        .iter()
+        .enumerate()
+        .map(|(i, &beta)| Agent {
+            seed: 40 + i as u64,
+            beta,
+        })
+        .collect();
+    let run = |cfg: &RunConfig, a: &Agent| train_pack::<1>(cfg, std::slice::from_ref(a)).remove(0);
+    let tiny_eps = RunConfig {
+        adam_eps: 1e-30,
+        ..base.clone()
+    };
+    for a in &agents {
+        let raw = run(&tiny_eps, a);
+        let norm = run(
+            &RunConfig {
+                normalize: true,
+                ..tiny_eps.clone()
+            },
+            a,
+        );
+        assert_eq!(
+            fingerprint(&raw),
+            fingerprint(&norm),
+            "Adam, ε = 1e-30, {a:?}"
+        );
+        // SGD: the normalised run with α·2^j is the raw run.
+        let j = normalize_exponent(a.beta, base.max_steps, base.gamma);
+        let sgd = RunConfig {
+            optimizer: OptimizerKind::Sgd,
+            lr: 1e-3,
+            ..base.clone()
+        };
+        let raw = run(&sgd, a);
+        let norm = run(
+            &RunConfig {
+                normalize: true,
+                lr: 1e-3 * 2f64.powi(j),
+                ..sgd.clone()
+            },
+            a,
+        );
+        assert_eq!(fingerprint(&raw), fingerprint(&norm), "SGD, {a:?}");
+    }
+    // β > 0: the exponent is not 0, so normalize does change the SGD run at the same α.
+    assert!(normalize_exponent(0.01, 200, 0.99) > 0);
+    // The default ε, β = ±0.01: the first 20 training episodes are the same.
+    for beta in [0.01, -0.01] {
+        for seed in 0..4 {
+            let a = Agent { seed, beta };
+            let raw = run(&base, &a);
+            let norm = run(
+                &RunConfig {
+                    normalize: true,
+                    ..base.clone()
+                },
+                &a,
+            );
+            assert_eq!(raw.lengths[..20], norm.lengths[..20], "{a:?}");
+        }
+    }
+}
+
+/// `schedule_unit: iteration` (default) and `step` are the same computation for K = 1 (so
+/// the paper protocol is unchanged), and for any K with SGD and a constant step size;
+/// with K > 1, Adam and the decaying schedule they differ (the option has an effect).
+#[test]
+fn schedule_units_agree_for_one_gradient_step_per_iteration() {
+    use rsem::optim::ScheduleUnit;
+    let agents: Vec<Agent> = (0..6)
+        .map(|i| Agent {
+            seed: i / 3,
+            beta: [-0.01, 0.0, 0.01][(i % 3) as usize],
+        })
+        .collect();
+    let both = |cfg: RunConfig| {
+        let a = train_pack::<LANES>(
+            &RunConfig {
+                schedule_unit: ScheduleUnit::Iteration,
+                ..cfg.clone()
+            },
+            &agents,
+        );
+        let b = train_pack::<LANES>(
+            &RunConfig {
+                schedule_unit: ScheduleUnit::Step,
+                ..cfg
+            },
+            &agents,
+        );
+        let f = |o: &[TrainOutcome]| o.iter().map(fingerprint).collect::<Vec<_>>();
+        (f(&a), f(&b))
+    };
+    let base = RunConfig {
+        train_episodes: 60,
+        ..RunConfig::default()
+    };
+    assert_eq!(RunConfig::default().schedule_unit, ScheduleUnit::Iteration);
+    for n in [1, 2] {
+        let (a, b) = both(RunConfig {
+            episodes_per_iter: n,
+            ..base.clone()
+        });
+        assert_eq!(a, b, "K = 1, N = {n}");
+    }
+    let (a, b) = both(RunConfig {
+        m_steps: 3,
+        optimizer: OptimizerKind::Sgd,
+        schedule: Schedule::Constant,
+        lr: 1e-4,
+        ..base.clone()
+    });
+    assert_eq!(a, b, "SGD, constant α, K = 3");
+    let (a, b) = both(RunConfig {
+        m_steps: 3,
+        ..base.clone()
+    });
+    assert_ne!(a, b, "Adam, inverse schedule, K = 3");
 }

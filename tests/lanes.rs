@@ -1,13 +1,19 @@
-//! The per-lane-clock trainer (`train_pack` with N = 1: a lane does its M-step as soon as
-//! its own episode ends and starts its next one while the others keep stepping) must give
-//! the bits of the lockstep trainer (every lane waits for the pack's longest episode):
-//! same episode lengths, same final parameters, same status and step counts, over the
-//! settings that take different code paths (hidden width 16 and otherwise, K = 1 and
-//! K > 1, SGD and Adam, normalisation, baselines, mean reduction, trajectory weighting,
-//! full and partial packs, a diverging agent).
+//! The per-lane-clock trainer (`train_pack`: a lane does its iteration's E-step weights and
+//! M-step as soon as its own N episodes have ended and starts its next one while the others
+//! keep stepping) must give the bits of the lockstep trainer it replaced (every lane waited
+//! for the pack's longest episode before a lockstep M-step): same episode lengths, same
+//! final parameters, same status and step counts, over the settings that take different
+//! code paths (N = 1, 2, 4, 8; hidden width 16 and otherwise; K = 1 and K > 1; SGD and
+//! Adam; normalisation; baselines over all N episodes; mean reduction; trajectory
+//! weighting; full and partial packs; a diverging agent).
+//!
+//! The reference: while both trainers existed these tests compared them outcome by outcome
+//! and printed a hash of the lockstep trainer's outcomes per call; those hashes are the
+//! expected values below (the lockstep trainer was then deleted). Also here: a queue of
+//! agents on L lane slots gives each agent the outcome it has alone.
 
 use rsem::config::{Baseline, Reduce, RunConfig, Status, Weighting};
-use rsem::em::{train_pack, train_pack_lockstep, Agent, TrainOutcome, LANES};
+use rsem::em::{train_pack, train_queue, Agent, TrainOutcome, LANES};
 use rsem::optim::{OptimizerKind, Schedule};
 
 fn bits(o: &TrainOutcome) -> (Vec<u32>, Vec<u64>, String, u64) {
@@ -28,13 +34,37 @@ fn agents(n: usize) -> Vec<Agent> {
         .collect()
 }
 
-fn check<const L: usize>(cfg: &RunConfig, agents: &[Agent]) {
-    let new = train_pack::<L>(cfg, agents);
-    let old = train_pack_lockstep::<L>(cfg, agents);
-    assert_eq!(new.len(), old.len());
-    for (i, (a, b)) in new.iter().zip(&old).enumerate() {
-        assert_eq!(bits(a), bits(b), "agent {i}, cfg {cfg:?}");
+/// FNV-1a over every agent's lengths, parameter bits, status and step count.
+fn hash(outs: &[TrainOutcome]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |v: u64| {
+        h ^= v;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    };
+    for o in outs {
+        let (lengths, params, status, steps) = bits(o);
+        eat(lengths.len() as u64);
+        lengths.iter().for_each(|&v| eat(v as u64));
+        eat(params.len() as u64);
+        params.iter().for_each(|&v| eat(v));
+        eat((status == "Diverged") as u64);
+        eat(steps);
     }
+    h
+}
+
+/// The per-lane-clock trainer's outcomes must hash to `want`: the hash of the lockstep
+/// trainer's outcomes for the same call, recorded while both trainers existed (commit
+/// "One trainer for every N and K", where this test compared them outcome by outcome).
+fn check<const L: usize>(cfg: &RunConfig, agents: &[Agent], want: u64) {
+    let new = train_pack::<L>(cfg, agents);
+    assert_eq!(new.len(), agents.len());
+    assert_eq!(
+        hash(&new),
+        want,
+        "L = {L}, {} agents, cfg {cfg:?}",
+        agents.len()
+    );
 }
 
 #[test]
@@ -43,9 +73,9 @@ fn per_lane_clocks_equal_lockstep_paper_protocol() {
         train_episodes: 300,
         ..RunConfig::default()
     };
-    check::<LANES>(&cfg, &agents(16));
-    check::<LANES>(&cfg, &agents(5));
-    check::<1>(&cfg, &agents(1));
+    check::<LANES>(&cfg, &agents(16), 0xbb247e44bdc000ed);
+    check::<LANES>(&cfg, &agents(5), 0x3da9d1187950e613);
+    check::<1>(&cfg, &agents(1), 0x52450406eb20c21b);
 }
 
 #[test]
@@ -87,9 +117,17 @@ fn per_lane_clocks_equal_lockstep_variants() {
             ..base.clone()
         },
     ];
-    for cfg in &variants {
-        check::<LANES>(cfg, &agents(16));
-        check::<4>(cfg, &agents(3));
+    let want: [[u64; 2]; 6] = [
+        [0x07602e1abbb0ba35, 0xc29fa672c5bcdc4b],
+        [0x8eaadae1fe246649, 0x22e11e25c6bcbda5],
+        [0xe866f91ee5135663, 0xc8fc0e55c98d6f91],
+        [0x0a13b25f8b44c653, 0xf37307291d071787],
+        [0x76112da36ab0653b, 0x49227e979c2c4a1b],
+        [0x9c3484e73ba26823, 0xe4a505046d0da7cf],
+    ];
+    for (cfg, w) in variants.iter().zip(want) {
+        check::<LANES>(cfg, &agents(16), w[0]);
+        check::<4>(cfg, &agents(3), w[1]);
     }
 }
 
@@ -107,8 +145,170 @@ fn per_lane_clocks_equal_lockstep_when_an_agent_diverges() {
     };
     let mut a = agents(6);
     a[2].beta = 5.0;
-    check::<LANES>(&cfg, &a);
+    check::<LANES>(&cfg, &a, 0xa360f8f298e72ec3);
     let outs = train_pack::<LANES>(&cfg, &a);
     assert_eq!(outs[2].status, Status::Diverged);
     assert!(!outs[2].lengths.is_empty() && outs[2].lengths.len() < 40);
+}
+
+/// N > 1 configurations the per-lane-clock trainer must reproduce: N ∈ {2, 4, 8} ×
+/// K ∈ {1, 3}, every baseline (batch statistics over all N episodes), mean reduction,
+/// normalisation, trajectory weighting, SGD and a hidden width other than 16.
+fn multi_episode_configs() -> Vec<RunConfig> {
+    let base = RunConfig {
+        train_episodes: 48,
+        ..RunConfig::default()
+    };
+    let mut v = Vec::new();
+    for n in [2u32, 4, 8] {
+        for k in [1u32, 3] {
+            v.push(RunConfig {
+                episodes_per_iter: n,
+                m_steps: k,
+                ..base.clone()
+            });
+        }
+    }
+    v.push(RunConfig {
+        episodes_per_iter: 4,
+        baseline: Baseline::BatchMean,
+        ..base.clone()
+    });
+    v.push(RunConfig {
+        episodes_per_iter: 8,
+        m_steps: 3,
+        baseline: Baseline::Standardize,
+        reduce: Reduce::Mean,
+        ..base.clone()
+    });
+    v.push(RunConfig {
+        episodes_per_iter: 2,
+        m_steps: 2,
+        normalize: true,
+        weighting: Weighting::Trajectory,
+        baseline: Baseline::Standardize,
+        ..base.clone()
+    });
+    v.push(RunConfig {
+        episodes_per_iter: 4,
+        hidden: 8,
+        optimizer: OptimizerKind::Sgd,
+        lr: 1e-4,
+        baseline: Baseline::BatchMean,
+        ..base.clone()
+    });
+    v
+}
+
+#[test]
+fn per_lane_clocks_equal_lockstep_for_several_episodes_per_iteration() {
+    let want: [[u64; 3]; 10] = [
+        [0x25e9bc34f20e8349, 0x7e28f259c8eb67b7, 0xc53bd302ba54a14d],
+        [0x4da47184c5bb4871, 0xa2d819519a09f35f, 0xbb0f325c15795b03],
+        [0xb90bbb9b35e1f6b1, 0x1499874ddb2441e5, 0x196cbb0305ba9bff],
+        [0x4c5e8f44672f2d0b, 0x5b0c5c4eded0d847, 0xaa48c3f3f8adeda3],
+        [0x014c1766d01377ab, 0xe4fba27f8ed6ef55, 0x527042c9688e0af5],
+        [0x0322124125045855, 0x063c0561816fedf5, 0x46fbfb3385900d7b],
+        [0x92838f9a814699d7, 0x8e65cf80c183f89d, 0x23a146e170e25149],
+        [0x32d8a5084807ece3, 0x6b2759c23251d223, 0x6af02fbe91b01a7d],
+        [0x6bddd5857817ab3f, 0x8848c2c48455a123, 0xc8ffd48c5dfa4c85],
+        [0x853f6b24f0f173e3, 0xf9d006b6ec319391, 0xd574f58383b1ff95],
+    ];
+    let cfgs = multi_episode_configs();
+    assert_eq!(cfgs.len(), want.len());
+    for (cfg, w) in cfgs.iter().zip(want) {
+        check::<LANES>(cfg, &agents(16), w[0]);
+        check::<LANES>(cfg, &agents(7), w[1]);
+        check::<4>(cfg, &agents(3), w[2]);
+    }
+}
+
+#[test]
+fn per_lane_clocks_equal_lockstep_for_several_episodes_when_an_agent_diverges() {
+    let cfg = RunConfig {
+        train_episodes: 40,
+        episodes_per_iter: 4,
+        m_steps: 2,
+        optimizer: OptimizerKind::Sgd,
+        schedule: Schedule::Constant,
+        lr: 1e30,
+        ..RunConfig::default()
+    };
+    let mut a = agents(6);
+    a[2].beta = 5.0;
+    check::<LANES>(&cfg, &a, 0x86aaef6d404758a5);
+    let outs = train_pack::<LANES>(&cfg, &a);
+    assert_eq!(outs[2].status, Status::Diverged);
+    assert!(!outs[2].lengths.is_empty() && outs[2].lengths.len() < 40);
+    assert_eq!(outs[2].lengths.len() % 4, 0, "diverges at an M-step");
+}
+
+/// Issue 12 item 1: L lane slots draw agents from a queue; a lane whose agent is done
+/// loads the next one at once. Every agent's outcome must be that of the agent trained
+/// alone (L = 1), whatever the queue's order and composition, also next to an agent that
+/// diverges (its lane moves on to the next agent at once).
+#[test]
+fn queue_of_agents_equals_each_agent_trained_alone() {
+    let plain = RunConfig {
+        train_episodes: 24,
+        ..RunConfig::default()
+    };
+    let diverging = RunConfig {
+        train_episodes: 24,
+        optimizer: OptimizerKind::Sgd,
+        schedule: Schedule::Constant,
+        lr: 1e30,
+        ..RunConfig::default()
+    };
+    for cfg in [
+        plain.clone(),
+        RunConfig {
+            episodes_per_iter: 4,
+            m_steps: 2,
+            baseline: Baseline::Standardize,
+            ..plain.clone()
+        },
+        diverging,
+    ] {
+        let mut queue = agents(23);
+        queue[5].beta = 5.0;
+        let alone: Vec<TrainOutcome> = queue
+            .iter()
+            .map(|a| train_pack::<1>(&cfg, std::slice::from_ref(a)).remove(0))
+            .collect();
+        let check_queue = |outs: Vec<TrainOutcome>, order: &[usize]| {
+            assert_eq!(outs.len(), order.len());
+            for (o, &i) in outs.iter().zip(order) {
+                assert_eq!(bits(o), bits(&alone[i]), "agent {i}, cfg {cfg:?}");
+            }
+        };
+        let order: Vec<usize> = (0..queue.len()).collect();
+        check_queue(train_pack::<4>(&cfg, &queue), &order);
+        check_queue(train_pack::<LANES>(&cfg, &queue), &order);
+        // Another order, another composition (a subset, an agent twice).
+        let order: Vec<usize> = vec![22, 5, 0, 13, 13, 7, 1, 19, 2, 11, 3];
+        let sub: Vec<Agent> = order.iter().map(|&i| queue[i]).collect();
+        check_queue(train_pack::<4>(&cfg, &sub), &order);
+        check_queue(train_pack::<2>(&cfg, &sub), &order);
+    }
+}
+
+/// The lane-step counts `train_queue` reports: every alive lane-step is one environment
+/// transition of some agent, and a pack computes all L lanes on each of its steps.
+#[test]
+fn queue_lane_steps_count_every_transition() {
+    let cfg = RunConfig {
+        train_episodes: 20,
+        episodes_per_iter: 2,
+        ..RunConfig::default()
+    };
+    let queue = agents(11);
+    let mut it = queue.iter().copied().enumerate();
+    let mut outs: Vec<Option<TrainOutcome>> = vec![None; queue.len()];
+    let counts = train_queue::<4>(&cfg, &mut || it.next(), &mut |i, o| outs[i] = Some(o));
+    let steps: u64 = outs.iter().map(|o| o.as_ref().unwrap().env_steps).sum();
+    assert_eq!(counts.alive, steps);
+    assert_eq!(counts.computed % 4, 0);
+    assert!(counts.computed >= counts.alive && counts.computed < 4 * counts.alive);
+    assert!(counts.occupancy() > 0.0 && counts.occupancy() <= 1.0);
 }
