@@ -772,7 +772,7 @@ fn train_queue_body<const L: usize>(
             la.env_steps += len as u64;
             la.episode += 1;
             fill[l] += len;
-            if la.episode % n_ep == 0 {
+            if la.episode.is_multiple_of(n_ep) {
                 // ---- Lane l's iteration k: E-step weights, baseline, M-step.
                 let k = la.episode / n_ep - 1;
                 let rtg: Vec<Vec<f64>> = la.lengths[la.lengths.len() - n_ep..]
