@@ -10,7 +10,7 @@
 
 use rsem::cartpole::{reset_state, step_batches_on, Batch, LanePhysics, Physics};
 use rsem::config::RunConfig;
-use rsem::em::{train_pack, Agent};
+use rsem::em::{train_queue, Agent, TrainOutcome};
 use rsem::evaluate::test_pack;
 use rsem::rng::{stream, Purpose};
 use rsem::simd::Isa;
@@ -29,32 +29,26 @@ fn main() {
     };
     let (mut train_steps, mut test_steps) = (0u64, 0u64);
     let (mut train_s, mut test_s) = (0f64, 0f64);
-    // Lane occupancy of training: real transitions / lane-steps computed.
-    let (mut lane_steps_train, mut alive_train) = (0u64, 0u64);
     let all: Vec<Agent> = (0..agents as u64)
         .map(|i| Agent {
             seed: i / 3,
             beta: [-0.01, 0.0, 0.01][(i % 3) as usize],
         })
         .collect();
-    for chunk in all.chunks(16) {
-        let t0 = Instant::now();
-        let outs = train_pack::<16>(&cfg, chunk);
-        train_s += t0.elapsed().as_secs_f64();
-        for o in &outs {
+    // Training: one queue of all agents on 16 lane slots (a lane loads the next agent as
+    // soon as its own is done); lane occupancy from the trainer's own lane-step counts.
+    let t0 = Instant::now();
+    let mut it = all.iter().copied().enumerate();
+    let mut trained: Vec<Option<TrainOutcome>> = vec![None; all.len()];
+    let lane_steps = train_queue::<16>(&cfg, &mut || it.next(), &mut |i, o| trained[i] = Some(o));
+    train_s += t0.elapsed().as_secs_f64();
+    let trained: Vec<TrainOutcome> = trained.into_iter().map(|o| o.unwrap()).collect();
+    for (chunk, outs) in all.chunks(16).zip(trained.chunks(16)) {
+        for o in outs {
             o.lengths.iter().for_each(|&v| eat(v as u64));
             o.params.iter().for_each(|p| eat(p.to_bits()));
             train_steps += o.env_steps;
         }
-        // N = 1 trains on per-lane clocks (a lane starts its next episode as soon as its
-        // M-step is done), so the pack steps until its busiest lane has run all its
-        // episodes; lanes without an agent count as idle.
-        let per_lane: Vec<u64> = outs
-            .iter()
-            .map(|o| o.lengths.iter().map(|&v| v as u64).sum())
-            .collect();
-        lane_steps_train += 16 * per_lane.iter().max().unwrap();
-        alive_train += per_lane.iter().sum::<u64>();
         let params: Vec<Vec<f64>> = outs.iter().map(|o| o.params.clone()).collect();
         let seeds: Vec<u64> = chunk.iter().map(|a| a.seed).collect();
         let t0 = Instant::now();
@@ -97,7 +91,7 @@ fn main() {
         test_s / agents as f64,
         train_steps as f64 / train_s,
         test_steps as f64 / test_s,
-        alive_train as f64 / lane_steps_train as f64,
+        lane_steps.occupancy(),
         1024.0 * 2000.0 / env_s,
     );
 }
