@@ -41,6 +41,8 @@ pub enum Baseline {
     BatchMean,
     /// (w − mean(w)) / (std(w) + ε) over the batch's steps (PyTorch's REINFORCE example).
     Standardize,
+    /// w_t − V_φ(s_t): a learned state-value baseline ([`crate::critic`]).
+    Critic,
 }
 
 /// Status of a finished run.
@@ -95,6 +97,19 @@ pub struct RunConfig {
     pub normalize: bool,
     pub reduce: Reduce,
     pub baseline: Baseline,
+    // The critic keys are left out of the serialised form at their defaults, so the
+    // resolved grid (`DIR/grid.yaml`) of a run that does not use them is what it was before
+    // they existed, and such datasets still resume.
+    /// H_c: hidden units of the critic V_φ (`baseline: critic` only).
+    #[serde(skip_serializing_if = "is_default_critic_hidden")]
+    pub critic_hidden: u32,
+    /// The critic's step size; `None` (key absent) means the run's `lr`
+    /// ([`RunConfig::effective_critic_lr`]). `baseline: critic` only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub critic_lr: Option<f64>,
+    /// Critic optimiser steps per EM iteration (`baseline: critic` only).
+    #[serde(skip_serializing_if = "is_default_critic_steps")]
+    pub critic_steps: u32,
     /// Physical model used for training.
     pub train_model: Physics,
     /// Test episodes per test model.
@@ -127,6 +142,9 @@ impl Default for RunConfig {
             normalize: false,
             reduce: Reduce::Sum,
             baseline: Baseline::None,
+            critic_hidden: 16,
+            critic_lr: None,
+            critic_steps: 1,
             train_model: Physics::default(),
             test_episodes: 500,
             test_greedy: false,
@@ -135,10 +153,23 @@ impl Default for RunConfig {
     }
 }
 
+fn is_default_critic_hidden(v: &u32) -> bool {
+    *v == RunConfig::default().critic_hidden
+}
+
+fn is_default_critic_steps(v: &u32) -> bool {
+    *v == RunConfig::default().critic_steps
+}
+
 impl RunConfig {
     /// Iterations of EM (E-step + M-step) in a run.
     pub fn iterations(&self) -> u32 {
         self.train_episodes / self.episodes_per_iter
+    }
+
+    /// The critic's step size: `critic_lr`, or `lr` when it is not given.
+    pub fn effective_critic_lr(&self) -> f64 {
+        self.critic_lr.unwrap_or(self.lr)
     }
 
     /// Runs whose configs differ only in `seed` and `beta` can share a SIMD pack: every
@@ -210,6 +241,31 @@ impl RunConfig {
                 "train_episodes ({}) must be a multiple of episodes_per_iter ({})",
                 c.train_episodes, c.episodes_per_iter
             ));
+        }
+        if !(1..=crate::critic::MAX_HIDDEN).contains(&c.critic_hidden) {
+            return Err(format!(
+                "critic_hidden must be in 1..={}, got {}",
+                crate::critic::MAX_HIDDEN,
+                c.critic_hidden
+            ));
+        }
+        if let Some(v) = c.critic_lr {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("critic_lr must be finite and > 0, got {v}"));
+            }
+        }
+        if !(1..=crate::critic::MAX_STEPS).contains(&c.critic_steps) {
+            return Err(format!(
+                "critic_steps must be in 1..={}, got {}",
+                crate::critic::MAX_STEPS,
+                c.critic_steps
+            ));
+        }
+        // The kernels exist (crate::critic); the trainer does not call them yet.
+        if c.baseline == Baseline::Critic {
+            return Err("baseline: critic is not yet wired into the trainer \
+                        (the critic kernels exist, src/critic.rs; the EM trainer does not use them yet)"
+                .into());
         }
         if c.test_episodes == 0 {
             return Err("test_episodes must be at least 1, got 0".into());

@@ -3,13 +3,14 @@
 //! The pipeline runs one way: a YAML grid ([`grid`]) is validated into run configurations
 //! ([`config`]); the sweep ([`sweep`]) packs runs into SIMD packs and schedules them with
 //! rayon; each pack is trained by the EM trainer ([`em`], the paper's eq. 8/9) on
-//! Gymnasium-exact cart-pole ([`cartpole`]) with an MLP policy ([`policy`]) and Adam
+//! Gymnasium-exact cart-pole ([`cartpole`]) with an MLP policy ([`policy`]), optionally a learned baseline ([`critic`]), and Adam
 //! ([`optim`]), then tested ([`evaluate`]); finished runs become records written to a
 //! Parquet dataset ([`store`]), which [`report`] turns into tail statistics and figures.
 
 pub mod cartpole;
 pub mod cli;
 pub mod config;
+pub mod critic;
 pub mod em;
 pub mod evaluate;
 pub mod grid;

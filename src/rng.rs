@@ -21,6 +21,8 @@ pub enum Purpose {
     PolicyInit = 1,
     Train = 2,
     Test = 3,
+    /// Initial weights of the learned baseline V_φ ([`crate::critic`]).
+    CriticInit = 4,
 }
 
 /// SplitMix64 finaliser: a bijective mixer with full avalanche.

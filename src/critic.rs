@@ -1,0 +1,481 @@
+//! The learned state-value baseline V_φ(s) of `baseline: critic`, as pure kernels.
+//!
+//! **What it is for.** The paper's update (8) weights ∇log π(a_t|s_t) by w_t = e^{βR_t}
+//! (β ≠ 0) or R_t (β = 0, REINFORCE). Subtracting a function of the state alone, b(s_t),
+//! leaves the expected gradient unchanged (E_a[∇log π(a|s)] = 0) and can reduce its
+//! variance; the best such b is close to E[w_t | s_t]. The batch baselines of
+//! [`crate::em::step_weights`] are one constant per batch; this module provides a
+//! state-dependent one, fitted by least squares to the E-step targets, as the authors'
+//! public code does for REINFORCE (a learned baseline).
+//!
+//! **Model.** An MLP 4 → H_c (ReLU) → 1, per agent:
+//! V_φ(s) = b₂ + Σ_j w₂[j]·max(0, b₁[j] + Σ_i w₁[j][i]·s_i).
+//! Flat layout for hidden width H (P = 6H + 1 parameters, see [`CriticLayout`]):
+//! `w1[j][i]` at `4j + i` (j < H, i < 4), `b1[j]` at `4H + j`, `w2[j]` at `5H + j`,
+//! `b2` at `6H` — the policy's layout ([`crate::policy::Layout`]) with one output.
+//! Parameters are one agent's, in the per-lane trainer's `[[T; 1]]` form, so the kernels
+//! vectorise along the hidden units (like the per-lane M-step in [`crate::em`]).
+//!
+//! **Loss.** On a sample of n steps with states s_t and targets y_t,
+//! ℓ(φ) = ½ · (1/n) Σ_t (V_φ(s_t) − y_t)², gradient (1/n) Σ_t (V_φ(s_t) − y_t)·∇_φ V_φ(s_t).
+//! Why the *mean* and not the sum: the sample is one iteration's episodes, whose total
+//! length varies from ~10 to `max_steps` (×N) from iteration to iteration. With a sum the
+//! gradient's scale would follow the episode length, so SGD's step would grow with it and
+//! Adam — invariant only to a *constant* rescaling of its gradients — would mix moments of
+//! different scales across iterations. With the mean, the step size (`critic_lr`) means
+//! the same thing for a 10-step and a 200-step sample.
+//!
+//! **Order in the trainer** (subtract-then-fit), iteration k:
+//! 1. E-step targets y_t = the step weights *before* any baseline: e^{βR_t} (normalised as
+//!    the run's `normalize` says) for β ≠ 0, R_t for β = 0;
+//! 2. baseline: w_t = y_t − V_{φ^k}(s_t) with [`values`], where φ^k was fitted on the
+//!    samples of iterations < k only (so the baseline of a step never saw that step's
+//!    own return, and stays a function of the state as far as this sample is concerned);
+//! 3. then `critic_steps` optimiser steps of [`fit`] on iteration k's (s_t, y_t), giving
+//!    φ^{k+1}. φ⁰ is [`init_params`] from the stream (seed, [`Purpose::CriticInit`], 0).
+//!
+//! **Bits.** No FMA, no `mul_add`, and a fixed accumulation order: every sum over hidden
+//! units is accumulated j = 0, 1, …, H−1 starting from the bias, every gradient component
+//! is accumulated over steps t = 0, 1, …, n−1 starting from 0. The fast path for H = 16
+//! (parameters and accumulators in registers) and the generic path execute the same
+//! operations in the same order, so they give the same bits, as do the portable, AVX2 and
+//! AVX-512 compilations (`tests/critic.rs`). Every kernel is `#[inline(always)]` so that it
+//! is compiled inside the trainer's ISA-dispatched body ([`crate::simd`]).
+//!
+//! **Cost** per step of the sample, for hidden width H (adds and multiplies counted
+//! alike): [`values`] ≈ 10H flops (8H for the pre-activations, 2H for the output);
+//! one [`loss_grad`] ≈ 22H (10H forward, 12H backward). Per EM iteration the critic
+//! costs ≈ (10 + 22·critic_steps)·H_c flops per step, against ≈ 23H per step per policy
+//! gradient step (the first of which reuses the rollout's forward pass, ≈ 15H): with the
+//! defaults (H_c = H = 16, one critic step, K = 1) about twice the policy's M-step, i.e.
+//! the M-step's share of an iteration roughly triples; the rollout and physics are
+//! unchanged.
+
+use crate::config::RunConfig;
+use crate::optim::Optimizer;
+use crate::real::Real;
+use crate::rng::{stream, uniform_f64, Purpose, Stream};
+
+/// Largest accepted `critic_hidden` (a 4-input regression needs nowhere near this; the
+/// bound keeps a typo from allocating gigabytes).
+pub const MAX_HIDDEN: u32 = 1024;
+
+/// Largest accepted `critic_steps` per EM iteration.
+pub const MAX_STEPS: u32 = 10_000;
+
+/// Parameter count for hidden width `h`.
+pub const fn n_params(h: usize) -> usize {
+    6 * h + 1
+}
+
+/// Offsets of each block in the flat parameter vector (see the module doc).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CriticLayout {
+    pub hidden: usize,
+}
+
+impl CriticLayout {
+    pub fn new(hidden: usize) -> Self {
+        CriticLayout { hidden }
+    }
+    pub fn n_params(&self) -> usize {
+        n_params(self.hidden)
+    }
+    #[inline(always)]
+    pub fn w1(&self, j: usize, i: usize) -> usize {
+        4 * j + i
+    }
+    #[inline(always)]
+    pub fn b1(&self, j: usize) -> usize {
+        4 * self.hidden + j
+    }
+    #[inline(always)]
+    pub fn w2(&self, j: usize) -> usize {
+        5 * self.hidden + j
+    }
+    #[inline(always)]
+    pub fn b2(&self) -> usize {
+        6 * self.hidden
+    }
+}
+
+/// One critic's initial parameters, like PyTorch's `nn.Linear` default: weights and biases
+/// from U(−1/√fan_in, 1/√fan_in) (fan_in 4 for the first layer, H for the second), drawn
+/// layer by layer, weight matrix (row-major, `w1[j][i]`) before bias, as PyTorch does.
+pub fn init_params(hidden: usize, rng: &mut Stream) -> Vec<f64> {
+    let lay = CriticLayout::new(hidden);
+    let mut p = vec![0.0; lay.n_params()];
+    let k1 = 1.0 / (4.0f64).sqrt();
+    let k2 = 1.0 / (hidden as f64).sqrt();
+    for j in 0..hidden {
+        for i in 0..4 {
+            p[lay.w1(j, i)] = uniform_f64(rng, -k1, k1);
+        }
+    }
+    for j in 0..hidden {
+        p[lay.b1(j)] = uniform_f64(rng, -k1, k1);
+    }
+    for j in 0..hidden {
+        p[lay.w2(j)] = uniform_f64(rng, -k2, k2);
+    }
+    p[lay.b2()] = uniform_f64(rng, -k2, k2);
+    p
+}
+
+/// Initial critic of the agent with this seed (independent of β and of the policy's
+/// initialisation stream): [`init_params`] with `cfg.critic_hidden` units from the stream
+/// (seed, [`Purpose::CriticInit`], 0).
+pub fn critic_init(cfg: &RunConfig, seed: u64) -> Vec<f64> {
+    init_params(
+        cfg.critic_hidden as usize,
+        &mut stream(seed, Purpose::CriticInit, 0),
+    )
+}
+
+/// A single-agent parameter vector in the per-lane `[[T; 1]]` form.
+pub fn to_lane<T: Real>(p: &[f64]) -> Vec<[T; 1]> {
+    p.iter().map(|&v| [T::from_f64(v)]).collect()
+}
+
+/// What one [`fit`] did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Fit<T> {
+    /// The loss on the sample before the first step (under the φ the baseline used).
+    pub loss_before: T,
+    /// A parameter or the loss became non-finite; the fit stopped there.
+    pub diverged: bool,
+}
+
+/// V_φ(s_t) for every step: `out[t]` for `obs[t]` (`out.len() ≥ obs.len()`).
+#[inline(always)]
+pub fn values<T: Real>(lay: CriticLayout, p: &[[T; 1]], obs: &[[T; 4]], out: &mut [T]) {
+    if lay.hidden == 16 {
+        values_fixed::<T, 16>(lay, p, obs, out);
+    } else {
+        values_generic(lay, p, obs, out);
+    }
+}
+
+/// The loss ½·mean_t (V_φ(s_t) − y_t)² on the sample, and its gradient into `grad`
+/// (overwritten, `lay.n_params()` long). An empty sample has loss 0 and gradient 0.
+#[inline(always)]
+pub fn loss_grad<T: Real>(
+    lay: CriticLayout,
+    p: &[[T; 1]],
+    obs: &[[T; 4]],
+    targets: &[T],
+    grad: &mut [[T; 1]],
+) -> T {
+    if lay.hidden == 16 {
+        loss_grad_fixed::<T, 16>(lay, p, obs, targets, grad)
+    } else {
+        loss_grad_generic(lay, p, obs, targets, grad)
+    }
+}
+
+/// `steps` optimiser steps descending [`loss_grad`] on one fixed sample, each at step size
+/// `lr` (the trainer passes the iteration's critic step size; the optimiser's own bias
+/// correction counts these steps). `scratch` is the gradient buffer (`lay.n_params()`).
+///
+/// Descent is ascent along −∇ℓ: negation is exact and Adam's update is odd in g
+/// (m flips sign, v does not change), so this is bit for bit the descent step, and
+/// [`Optimizer::ascend`] stays the one update rule of the crate.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub fn fit<T: Real>(
+    lay: CriticLayout,
+    p: &mut [[T; 1]],
+    opt: &mut Optimizer<T, 1>,
+    obs: &[[T; 4]],
+    targets: &[T],
+    lr: f64,
+    steps: u32,
+    scratch: &mut [[T; 1]],
+) -> Fit<T> {
+    let mut out = Fit {
+        loss_before: T::ZERO,
+        diverged: false,
+    };
+    for s in 0..steps {
+        let loss = loss_grad(lay, p, obs, targets, scratch);
+        if s == 0 {
+            out.loss_before = loss;
+        }
+        if !loss.is_finite() {
+            out.diverged = true;
+            return out;
+        }
+        for g in scratch.iter_mut() {
+            g[0] = -g[0];
+        }
+        opt.ascend(p, scratch, lr);
+        if p.iter().any(|v| !v[0].is_finite()) {
+            out.diverged = true;
+            return out;
+        }
+    }
+    out
+}
+
+/// [`values`] for any H, reading the parameters in place: per unit, the pre-activation is
+/// (((b₁ + w₁₀s₀) + w₁₁s₁) + w₁₂s₂) + w₁₃s₃, and V = (…(b₂ + w₂[0]h₀) + …) + w₂[H−1]h_{H−1}.
+#[doc(hidden)]
+#[inline(always)]
+pub fn values_generic<T: Real>(lay: CriticLayout, p: &[[T; 1]], obs: &[[T; 4]], out: &mut [T]) {
+    let h = lay.hidden;
+    let n = obs.len();
+    let out = &mut out[..n];
+    let w1 = &p[lay.w1(0, 0)..lay.w1(0, 0) + 4 * h];
+    let b1 = &p[lay.b1(0)..lay.b1(0) + h];
+    let w2 = &p[lay.w2(0)..lay.w2(0) + h];
+    let b2 = p[lay.b2()][0];
+    for t in 0..n {
+        let o = obs[t];
+        let mut v = b2;
+        for j in 0..h {
+            let mut a = b1[j][0];
+            a += w1[4 * j][0] * o[0];
+            a += w1[4 * j + 1][0] * o[1];
+            a += w1[4 * j + 2][0] * o[2];
+            a += w1[4 * j + 3][0] * o[3];
+            v += w2[j][0] * a.max(T::ZERO);
+        }
+        out[t] = v;
+    }
+}
+
+/// [`values`] for a hidden width known at compile time (parameters in registers); the
+/// same operations in the same order as [`values_generic`].
+#[doc(hidden)]
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+pub fn values_fixed<T: Real, const H: usize>(
+    lay: CriticLayout,
+    p: &[[T; 1]],
+    obs: &[[T; 4]],
+    out: &mut [T],
+) {
+    assert_eq!(lay.hidden, H);
+    let (w1, b1, w2, b2) = load_fixed::<T, H>(lay, p);
+    let n = obs.len();
+    let out = &mut out[..n];
+    for t in 0..n {
+        let o = obs[t];
+        let pre = pre_fixed(&w1, &b1, &o);
+        let mut v = b2;
+        for j in 0..H {
+            v += w2[j] * pre[j].max(T::ZERO);
+        }
+        out[t] = v;
+    }
+}
+
+/// The parameters unit-major in fixed arrays: `w1[i][j]`, `b1[j]`, `w2[j]`, `b2`.
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+fn load_fixed<T: Real, const H: usize>(
+    lay: CriticLayout,
+    p: &[[T; 1]],
+) -> ([[T; H]; 4], [T; H], [T; H], T) {
+    let mut w1 = [[T::ZERO; H]; 4];
+    let (mut b1, mut w2) = ([T::ZERO; H], [T::ZERO; H]);
+    for j in 0..H {
+        for (i, w) in w1.iter_mut().enumerate() {
+            w[j] = p[lay.w1(j, i)][0];
+        }
+        b1[j] = p[lay.b1(j)][0];
+        w2[j] = p[lay.w2(j)][0];
+    }
+    (w1, b1, w2, p[lay.b2()][0])
+}
+
+/// Hidden pre-activations at one state, vectorised along j.
+#[inline(always)]
+fn pre_fixed<T: Real, const H: usize>(w1: &[[T; H]; 4], b1: &[T; H], o: &[T; 4]) -> [T; H] {
+    let mut pre = [T::ZERO; H];
+    for j in 0..H {
+        let mut a = b1[j];
+        a += w1[0][j] * o[0];
+        a += w1[1][j] * o[1];
+        a += w1[2][j] * o[2];
+        a += w1[3][j] * o[3];
+        pre[j] = a;
+    }
+    pre
+}
+
+/// 1/n in T, correctly rounded (n < 2²⁴ is exact in f32).
+#[inline(always)]
+fn inv_len<T: Real>(n: usize) -> T {
+    T::ONE / T::from_f64(n.max(1) as f64)
+}
+
+/// [`loss_grad`] for any H, in place on the layout. Per step t: the forward pass as in
+/// [`values_generic`]; r = V − y, e = r·(1/n); then, for every parameter, grad += term:
+/// b₂: e; w₂[j]: e·h_j; with dh_j = e·w₂[j] where the unit is on (pre > 0) and 0 where it
+/// is off, b₁[j]: dh_j; w₁[j][i]: dh_j·s_i. Loss = (½·Σ_t r²)·(1/n).
+#[doc(hidden)]
+#[inline(always)]
+pub fn loss_grad_generic<T: Real>(
+    lay: CriticLayout,
+    p: &[[T; 1]],
+    obs: &[[T; 4]],
+    targets: &[T],
+    grad: &mut [[T; 1]],
+) -> T {
+    let h = lay.hidden;
+    let n = obs.len();
+    let targets = &targets[..n];
+    let inv_n = inv_len::<T>(n);
+    let grad = &mut grad[..lay.n_params()];
+    for g in grad.iter_mut() {
+        g[0] = T::ZERO;
+    }
+    let w1 = &p[lay.w1(0, 0)..lay.w1(0, 0) + 4 * h];
+    let b1 = &p[lay.b1(0)..lay.b1(0) + h];
+    let w2 = &p[lay.w2(0)..lay.w2(0) + h];
+    let b2 = p[lay.b2()][0];
+    let (gw1, rest) = grad.split_at_mut(4 * h);
+    let (gb1, rest) = rest.split_at_mut(h);
+    let (gw2, gb2) = rest.split_at_mut(h);
+    let mut sq = T::ZERO;
+    for t in 0..n {
+        let o = obs[t];
+        let mut v = b2;
+        for j in 0..h {
+            let mut a = b1[j][0];
+            a += w1[4 * j][0] * o[0];
+            a += w1[4 * j + 1][0] * o[1];
+            a += w1[4 * j + 2][0] * o[2];
+            a += w1[4 * j + 3][0] * o[3];
+            v += w2[j][0] * a.max(T::ZERO);
+        }
+        let r = v - targets[t];
+        sq += r * r;
+        let e = r * inv_n;
+        gb2[0][0] += e;
+        for j in 0..h {
+            // The pre-activation again (same expression, same bits) rather than a buffer:
+            // this path has no scratch, and it is the non-default width.
+            let mut a = b1[j][0];
+            a += w1[4 * j][0] * o[0];
+            a += w1[4 * j + 1][0] * o[1];
+            a += w1[4 * j + 2][0] * o[2];
+            a += w1[4 * j + 3][0] * o[3];
+            let on = a > T::ZERO;
+            let hj = if on { a } else { T::ZERO };
+            gw2[j][0] += e * hj;
+            let g = e * w2[j][0];
+            let dh = if on { g } else { T::ZERO };
+            gb1[j][0] += dh;
+            gw1[4 * j][0] += dh * o[0];
+            gw1[4 * j + 1][0] += dh * o[1];
+            gw1[4 * j + 2][0] += dh * o[2];
+            gw1[4 * j + 3][0] += dh * o[3];
+        }
+    }
+    T::from_f64(0.5) * sq * inv_n
+}
+
+/// [`loss_grad`] for a hidden width known at compile time: parameters and gradient
+/// accumulators live in registers for the whole sample. The same operations in the same
+/// order per parameter and step as [`loss_grad_generic`].
+#[doc(hidden)]
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+pub fn loss_grad_fixed<T: Real, const H: usize>(
+    lay: CriticLayout,
+    p: &[[T; 1]],
+    obs: &[[T; 4]],
+    targets: &[T],
+    grad: &mut [[T; 1]],
+) -> T {
+    assert_eq!(lay.hidden, H);
+    let n = obs.len();
+    let targets = &targets[..n];
+    let inv_n = inv_len::<T>(n);
+    let (w1, b1, w2, b2) = load_fixed::<T, H>(lay, p);
+    let mut gw1 = [[T::ZERO; H]; 4];
+    let (mut gb1, mut gw2, mut gb2) = ([T::ZERO; H], [T::ZERO; H], T::ZERO);
+    let mut sq = T::ZERO;
+    for t in 0..n {
+        let o = obs[t];
+        let pre = pre_fixed(&w1, &b1, &o);
+        let mut v = b2;
+        for j in 0..H {
+            v += w2[j] * pre[j].max(T::ZERO);
+        }
+        let r = v - targets[t];
+        sq += r * r;
+        let e = r * inv_n;
+        gb2 += e;
+        for j in 0..H {
+            let a = pre[j];
+            let on = a > T::ZERO;
+            let hj = if on { a } else { T::ZERO };
+            gw2[j] += e * hj;
+            let g = e * w2[j];
+            let dh = if on { g } else { T::ZERO };
+            gb1[j] += dh;
+            gw1[0][j] += dh * o[0];
+            gw1[1][j] += dh * o[1];
+            gw1[2][j] += dh * o[2];
+            gw1[3][j] += dh * o[3];
+        }
+    }
+    for j in 0..H {
+        for i in 0..4 {
+            grad[lay.w1(j, i)][0] = gw1[i][j];
+        }
+        grad[lay.b1(j)][0] = gb1[j];
+        grad[lay.w2(j)][0] = gw2[j];
+    }
+    grad[lay.b2()][0] = gb2;
+    T::from_f64(0.5) * sq * inv_n
+}
+
+pub use isa::fit_on;
+
+/// The ISA-dispatched test and benchmark entry point (in a module of its own so that the
+/// lint allowance reaches the wrappers the dispatch macro generates).
+#[allow(clippy::too_many_arguments)]
+mod isa {
+    use super::{fit_body, Optimizer};
+    use crate::simd::isa_dispatch;
+
+    isa_dispatch! {
+        /// [`fit`](super::fit) on f32 compiled for `isa`, then [`values`](super::values)
+        /// after the fit into `out`; returns the loss before the fit. For tests (same bits
+        /// on every path) and benchmarks; `L` is unused (the dispatch macro's shape).
+        pub fn fit_on<const L: usize>(
+            hidden: usize,
+            p: &mut [[f32; 1]],
+            opt: &mut Optimizer<f32, 1>,
+            obs: &[[f32; 4]],
+            targets: &[f32],
+            lr: f64,
+            steps: u32,
+            scratch: &mut [[f32; 1]],
+            out: &mut [f32]
+        ) -> f32 => fit_body
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn fit_body<const L: usize>(
+    hidden: usize,
+    p: &mut [[f32; 1]],
+    opt: &mut Optimizer<f32, 1>,
+    obs: &[[f32; 4]],
+    targets: &[f32],
+    lr: f64,
+    steps: u32,
+    scratch: &mut [[f32; 1]],
+    out: &mut [f32],
+) -> f32 {
+    let lay = CriticLayout::new(hidden);
+    let f = fit(lay, p, opt, obs, targets, lr, steps, scratch);
+    values(lay, p, obs, out);
+    f.loss_before
+}
