@@ -8,6 +8,8 @@
 //! is trusted.
 
 use crate::cartpole::Physics;
+use crate::env::EnvKind;
+use crate::risky_chain::Chain;
 use crate::optim::{OptimizerKind, Schedule};
 use serde::{Deserialize, Serialize};
 
@@ -103,6 +105,17 @@ pub struct RunConfig {
     pub test_greedy: bool,
     /// Models each trained agent is tested under (never re-trained per model).
     pub test_models: Vec<Physics>,
+    /// Environment (key `env`). Left out of the serialised config while default, so the
+    /// resolved grids and pack keys of cart-pole datasets are what they were.
+    #[serde(skip_serializing_if = "is_default")]
+    pub env: EnvKind,
+    /// risky_chain's keys `chain_length`, `fall_prob`, `fall_penalty` (same rule).
+    #[serde(skip_serializing_if = "is_default")]
+    pub chain: Chain,
+}
+
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
 }
 
 impl Default for RunConfig {
@@ -131,6 +144,8 @@ impl Default for RunConfig {
             test_episodes: 500,
             test_greedy: false,
             test_models: vec![Physics::default()],
+            env: EnvKind::Cartpole,
+            chain: Chain::default(),
         }
     }
 }
@@ -221,7 +236,56 @@ impl RunConfig {
         for (i, m) in c.test_models.iter().enumerate() {
             check_physics(&format!("test models[{i}]"), m)?;
         }
-        Ok(())
+        c.chain.check()?;
+        check_env_keys(c)
+    }
+}
+
+/// Each environment's keys only with that environment: chain keys (unless at their
+/// defaults) need `env: risky_chain`, cart-pole physics keys and test models need
+/// `env: cartpole`. Messages start with the offending key, which [`crate::grid`] locates.
+fn check_env_keys(c: &RunConfig) -> Result<(), String> {
+    match c.env {
+        EnvKind::Cartpole => {
+            let (d, ch) = (Chain::default(), c.chain);
+            let bad = if ch.chain_length != d.chain_length {
+                Some(("chain_length", ch.chain_length as f64))
+            } else if ch.fall_prob != d.fall_prob {
+                Some(("fall_prob", ch.fall_prob))
+            } else if ch.fall_penalty != d.fall_penalty {
+                Some(("fall_penalty", ch.fall_penalty))
+            } else {
+                None
+            };
+            match bad {
+                Some((k, v)) => Err(format!(
+                    "key `{k}`: invalid value {v}: a risky_chain key, but this run has env: cartpole (set env: risky_chain)"
+                )),
+                None => Ok(()),
+            }
+        }
+        EnvKind::RiskyChain => {
+            let (d, m) = (Physics::default(), c.train_model);
+            for (k, v, dv) in [
+                ("length", m.length, d.length),
+                ("masspole", m.masspole, d.masspole),
+                ("masscart", m.masscart, d.masscart),
+                ("force_mag", m.force_mag, d.force_mag),
+            ] {
+                if v != dv {
+                    return Err(format!(
+                        "key `{k}`: invalid value {v}: a cart-pole physics key, but this run has env: risky_chain"
+                    ));
+                }
+            }
+            if c.test_models != vec![d] {
+                return Err(
+                    "key `models`: test models are cart-pole physics, but this run has env: risky_chain"
+                        .into(),
+                );
+            }
+            Ok(())
+        }
     }
 }
 

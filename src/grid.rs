@@ -100,6 +100,10 @@ pub const KEYS: &[(&str, Kind)] = &[
     ("masspole", Kind::F64),
     ("masscart", Kind::F64),
     ("force_mag", Kind::F64),
+    ("env", Kind::Enum(&["cartpole", "risky_chain"])),
+    ("chain_length", Kind::U32),
+    ("fall_prob", Kind::F64),
+    ("fall_penalty", Kind::F64),
 ];
 
 fn kind_of(key: &str) -> Option<Kind> {
@@ -153,6 +157,10 @@ pub fn set_key(cfg: &mut RunConfig, key: &str, v: &Value) {
         "masspole" => cfg.train_model.masspole = f(),
         "masscart" => cfg.train_model.masscart = f(),
         "force_mag" => cfg.train_model.force_mag = f(),
+        "env" => cfg.env = e(s()),
+        "chain_length" => cfg.chain.chain_length = u(),
+        "fall_prob" => cfg.chain.fall_prob = f(),
+        "fall_penalty" => cfg.chain.fall_penalty = f(),
         _ => unreachable!("key checked: {key}"),
     }
 }
@@ -164,6 +172,9 @@ fn check_value(key: &str, v: &Value) -> Result<(), String> {
     // Only this key is judged here; how it combines with others is checked per run.
     if key == "episodes_per_iter" {
         c.train_episodes = c.episodes_per_iter.max(1);
+    }
+    if matches!(key, "chain_length" | "fall_prob" | "fall_penalty") {
+        c.env = crate::env::EnvKind::RiskyChain;
     }
     c.check()
         .map_err(|m| format!("key `{key}`: invalid value {v}: {m}"))
@@ -590,7 +601,11 @@ impl Grid {
                     .map(|(k, v)| format!("{k}={v}"))
                     .collect::<Vec<_>>()
                     .join(", ");
-                err(format!("run {} ({where_}): {m}", r.run_id))
+                GridError {
+                    file: file.to_string(),
+                    loc: key_location(text, &m),
+                    msg: format!("run {} ({where_}): {m}", r.run_id),
+                }
             })?;
         }
         Ok(grid)
@@ -713,6 +728,35 @@ impl Grid {
     pub fn resolved_json(&self) -> String {
         serde_json::to_string(self).expect("grid serialises")
     }
+}
+
+/// `:line:col` of the first place `text` writes the key that a cross-key message names
+/// ("key `k`: …") as a mapping key (`k:` at a line's start, or after `{`, `,` or a space);
+/// empty if there is none. Cross-key rules are checked per run, after parsing, so this is
+/// how their errors still point into the file.
+fn key_location(text: &str, msg: &str) -> String {
+    let Some(key) = msg
+        .strip_prefix("key `")
+        .and_then(|r| r.split_once('`'))
+        .map(|(k, _)| k)
+    else {
+        return String::new();
+    };
+    for (i, line) in text.lines().enumerate() {
+        let mut from = 0;
+        while let Some(j) = line[from..].find(key).map(|j| j + from) {
+            let before_ok = line[..j]
+                .chars()
+                .next_back()
+                .is_none_or(|c| c == '{' || c == ',' || c.is_whitespace());
+            let after = line[j + key.len()..].trim_start();
+            if before_ok && after.starts_with(':') && !line[..j].contains('#') {
+                return format!(":{}:{}", i + 1, line[..j].chars().count() + 1);
+            }
+            from = j + key.len();
+        }
+    }
+    String::new()
 }
 
 /// Parse `I/N` (0 ≤ I < N).

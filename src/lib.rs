@@ -11,6 +11,7 @@ pub mod cartpole;
 pub mod cli;
 pub mod config;
 pub mod em;
+pub mod env;
 pub mod evaluate;
 pub mod grid;
 pub mod optim;
@@ -18,7 +19,10 @@ pub mod policy;
 pub mod real;
 pub mod record;
 pub mod report;
+pub mod risky_chain;
 pub mod rng;
 pub mod simd;
+pub mod solve;
+
 pub mod store;
 pub mod sweep;

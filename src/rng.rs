@@ -21,6 +21,13 @@ pub enum Purpose {
     PolicyInit = 1,
     Train = 2,
     Test = 3,
+    // 4 is reserved for CriticInit (the critic's initial weights).
+    /// An environment's own randomness (risky_chain's fall draws), one stream per episode:
+    /// training episode i uses index i, test episode e under test model m uses
+    /// `1<<63 | m<<32 | e` (disjoint from every training index), see [`crate::env`].
+    /// Cart-pole draws nothing from it (its reset state comes from the episode's
+    /// `Train`/`Test` stream, as before).
+    Env = 5,
 }
 
 /// SplitMix64 finaliser: a bijective mixer with full avalanche.

@@ -1,0 +1,161 @@
+//! The environment interface the trainer and the tests drive: SoA lanes, a 4-feature
+//! observation per lane, two actions, per-step rewards.
+//!
+//! Both environments — Gymnasium-exact cart-pole ([`CartPole`], delegating to
+//! [`crate::cartpole::Batch`] with unchanged bits) and the risky chain
+//! ([`crate::risky_chain::RiskyChain`]) — implement [`Env`]. The trainer is meant to take
+//! the environment as a type parameter (`E: Env<T, L>`), so every call is monomorphised and
+//! inlined into the ISA-dispatched lane loops: no dynamic dispatch, no branch on the
+//! environment inside the hot loop.
+//!
+//! Contract of an implementation:
+//! - lane `l` never reads another lane's state or stream, and [`Env::step`] has no branch on
+//!   lane data (finished lanes are frozen by selects and earn reward 0);
+//! - [`Env::reset_lane`] draws the reset state (if any) from the episode's own stream (the
+//!   trainer's `(seed, Train | Test, episode)` stream, which then also draws the actions) and
+//!   derives any transition randomness from `(seed, Purpose::Env, env_index)` — see
+//!   [`train_env_index`] and [`test_env_index`]. So results stay a pure function of the run's
+//!   configuration for any lane, pack, thread count, ISA and shard.
+//!
+//! The E-step weights of eq. (8) need the reward-to-go of arbitrary per-step rewards
+//! ([`reward_to_go_rewards`]); with cart-pole's +1 per step it equals
+//! [`crate::em::reward_to_go`] to the bit.
+
+use crate::cartpole::{reset_state, Batch, LanePhysics, Physics};
+use crate::real::Real;
+use crate::rng::Stream;
+use serde::{Deserialize, Serialize};
+
+/// Which environment a run trains and tests on (grid key `env`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EnvKind {
+    /// Gymnasium's CartPole ([`crate::cartpole`]).
+    #[default]
+    Cartpole,
+    /// The cliff walk of [`crate::risky_chain`].
+    RiskyChain,
+}
+
+impl EnvKind {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            EnvKind::Cartpole => "cartpole",
+            EnvKind::RiskyChain => "risky_chain",
+        }
+    }
+}
+
+/// Bit that marks a test episode's env-stream index.
+pub const TEST_ENV_INDEX: u64 = 1 << 63;
+
+/// Env-stream index of training episode `episode` (0-based, in training order): the
+/// episode index itself (always < 2^63, since training episodes are a u32 count).
+pub fn train_env_index(episode: u64) -> u64 {
+    episode & !TEST_ENV_INDEX
+}
+
+/// Env-stream index of test episode `episode` under test model `model`:
+/// `1<<63 | model<<32 | episode`, disjoint from every training index, and distinct per
+/// (model, episode) so each test model meets its own draws. (The draws do not depend on β,
+/// so runs that differ only in β meet the same falls — paired comparisons, as the test
+/// initial states of cart-pole.)
+pub fn test_env_index(model: u32, episode: u32) -> u64 {
+    TEST_ENV_INDEX | (model as u64) << 32 | episode as u64
+}
+
+/// L environments in SoA layout, one episode per lane.
+pub trait Env<T: Real, const L: usize> {
+    /// What the environment is built from (cart-pole: its physics; the chain: its keys).
+    type Model;
+
+    /// All lanes dead; [`Env::reset_lane`] starts them.
+    fn new(model: &Self::Model) -> Self;
+
+    /// Start a new episode in lane `l`. `rng` is the episode's own stream (cart-pole draws
+    /// its reset state from it; it goes on to draw the actions); transition randomness, if
+    /// any, comes from the stream `(seed, Purpose::Env, env_index)`.
+    fn reset_lane(&mut self, l: usize, rng: &mut Stream, seed: u64, env_index: u64);
+
+    /// The policy's input: feature `i` of lane `l` at `[i][l]`.
+    fn obs(&self) -> [[T; L]; 4];
+
+    /// Step every alive lane with its action (`right[l]`: action 1), write each lane's
+    /// reward (0 for lanes that were already dead), then mark lanes that ended or reached
+    /// `max_steps`. Returns the number of lanes that were alive (real transitions).
+    fn step(&mut self, right: &[bool; L], max_steps: u32, reward: &mut [f64; L]) -> u32;
+
+    /// Lane still running.
+    fn alive(&self) -> &[bool; L];
+
+    /// Steps taken in each lane's current episode.
+    fn steps(&self) -> &[u32; L];
+
+    fn any_alive(&self) -> bool {
+        self.alive().iter().any(|&a| a)
+    }
+}
+
+/// Cart-pole behind the [`Env`] interface: the existing [`Batch`] and its lane physics.
+/// Reward +1 on every step a lane was alive for (including the terminating one).
+#[derive(Clone, Debug)]
+pub struct CartPole<T, const L: usize> {
+    pub batch: Batch<T, L>,
+    pub phys: LanePhysics<T>,
+}
+
+impl<T: Real, const L: usize> Env<T, L> for CartPole<T, L> {
+    type Model = Physics;
+
+    fn new(model: &Physics) -> Self {
+        CartPole {
+            batch: Batch::default(),
+            phys: LanePhysics::new(model),
+        }
+    }
+
+    #[inline(always)]
+    fn reset_lane(&mut self, l: usize, rng: &mut Stream, _seed: u64, _env_index: u64) {
+        self.batch.reset_lane(l, &reset_state(rng));
+    }
+
+    #[inline(always)]
+    fn obs(&self) -> [[T; L]; 4] {
+        let b = &self.batch;
+        [b.x, b.x_dot, b.theta, b.theta_dot]
+    }
+
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)]
+    fn step(&mut self, right: &[bool; L], max_steps: u32, reward: &mut [f64; L]) -> u32 {
+        let was = self.batch.alive;
+        let n = self.batch.step(right, &self.phys, max_steps);
+        for l in 0..L {
+            reward[l] = if was[l] { 1.0 } else { 0.0 };
+        }
+        n
+    }
+
+    #[inline(always)]
+    fn alive(&self) -> &[bool; L] {
+        &self.batch.alive
+    }
+
+    #[inline(always)]
+    fn steps(&self) -> &[u32; L] {
+        &self.batch.steps
+    }
+}
+
+/// Discounted reward-to-go R_t = Σ_{t'≥t} γ^{t'−t} r_{t'} of one episode's rewards (the R_t
+/// of eq. 8). Same recursion and order of operations as [`crate::em::reward_to_go`]
+/// (`acc = r_t + γ·acc`), so all-ones rewards give its bits exactly.
+pub fn reward_to_go_rewards(rewards: &[f64], gamma: f64) -> Vec<f64> {
+    let mut r = vec![0.0; rewards.len()];
+    let mut acc = 0.0;
+    for t in (0..rewards.len()).rev() {
+        acc = rewards[t] + gamma * acc;
+        r[t] = acc;
+    }
+    r
+}
