@@ -9,8 +9,8 @@
 
 use crate::cartpole::Physics;
 use crate::env::EnvKind;
-use crate::risky_chain::Chain;
 use crate::optim::{OptimizerKind, Schedule};
+use crate::risky_chain::Chain;
 use serde::{Deserialize, Serialize};
 
 /// Which return weights each step in the E-step.

@@ -63,7 +63,10 @@ fn cartpole_behind_the_interface_is_the_batch_to_the_bit() {
         let a = direct.step(&right, &lp, 200);
         let b = env.step(&right, 200, &mut reward);
         assert_eq!(a, b);
-        assert_eq!(env.obs(), [direct.x, direct.x_dot, direct.theta, direct.theta_dot]);
+        assert_eq!(
+            env.obs(),
+            [direct.x, direct.x_dot, direct.theta, direct.theta_dot]
+        );
         assert_eq!(env.alive(), &direct.alive);
         assert_eq!(env.steps(), &direct.steps);
         for l in 0..L {
@@ -90,12 +93,16 @@ fn episodes<T: Real>(
     for l in 0..L {
         env.reset_lane(l, &mut rngs[l], seeds[l], index[l]);
     }
-    assert_eq!(rngs, before, "the chain's reset draws nothing from the episode stream");
+    assert_eq!(
+        rngs, before,
+        "the chain's reset draws nothing from the episode stream"
+    );
     let mut out: Vec<(Vec<f64>, bool, f64)> = vec![(Vec::new(), false, 0.0); L];
     let mut reward = [0.0; L];
     while env.any_alive() {
         let obs = env.obs();
-        let right: [bool; L] = std::array::from_fn(|l| act(l, env.pos[l].to_f64() as usize, obs[0][l].to_f64()));
+        let right: [bool; L] =
+            std::array::from_fn(|l| act(l, env.pos[l].to_f64() as usize, obs[0][l].to_f64()));
         let was = *env.alive();
         let n = env.step(&right, max_steps, &mut reward);
         assert_eq!(n, was.iter().filter(|&&a| a).count() as u32);
@@ -118,7 +125,13 @@ fn episodes<T: Real>(
 #[test]
 fn walking_always_reaches_the_goal_in_n_steps_with_reward_minus_one_each() {
     let c = Chain::default();
-    let r = episodes::<f64>(&c, [5; L], std::array::from_fn(|l| l as u64), |_, _, _| false, 200);
+    let r = episodes::<f64>(
+        &c,
+        [5; L],
+        std::array::from_fn(|l| l as u64),
+        |_, _, _| false,
+        200,
+    );
     for (rw, fell, pos) in r {
         assert_eq!(rw, vec![-1.0; 10]);
         assert!(!fell);
@@ -133,7 +146,13 @@ fn running_moves_two_or_falls_with_the_penalty() {
         fall_prob: 0.3,
         fall_penalty: 7.25,
     };
-    let r = episodes::<f64>(&c, [1; L], std::array::from_fn(|l| 100 + l as u64), |_, _, _| true, 200);
+    let r = episodes::<f64>(
+        &c,
+        [1; L],
+        std::array::from_fn(|l| 100 + l as u64),
+        |_, _, _| true,
+        200,
+    );
     let mut falls = 0;
     for (rw, fell, pos) in &r {
         // 9 = 2+2+2+2+1: five runs reach (the last one passes 9 and is clamped).
@@ -142,7 +161,11 @@ fn running_moves_two_or_falls_with_the_penalty() {
             assert_eq!(*rw.last().unwrap(), -7.25);
             assert!(rw[..rw.len() - 1].iter().all(|&x| x == -1.0));
             assert!(rw.len() <= 5);
-            assert_eq!(*pos, 2.0 * (rw.len() - 1) as f64, "a fall leaves the position");
+            assert_eq!(
+                *pos,
+                2.0 * (rw.len() - 1) as f64,
+                "a fall leaves the position"
+            );
         } else {
             assert_eq!(rw, &vec![-1.0; 5]);
             assert_eq!(*pos, 9.0);
@@ -209,7 +232,10 @@ fn observation_features_are_as_documented() {
         env.reset_lane(l, &mut rngs[l], 0, l as u64);
     }
     let o = env.obs();
-    assert_eq!([o[0][0], o[1][0], o[2][0], o[3][0]], [0.0, 1.0, 0.0, 1.0 / 9.0]);
+    assert_eq!(
+        [o[0][0], o[1][0], o[2][0], o[3][0]],
+        [0.0, 1.0, 0.0, 1.0 / 9.0]
+    );
     assert_eq!(features_f64(0, 8), [0.0, 1.0, 0.0, 1.0 / 9.0]);
     // Walk everywhere: after k steps the position is k; features x, 1 - x, x², 1/(1 + n - k).
     let mut reward = [0.0; L];

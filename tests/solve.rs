@@ -71,7 +71,12 @@ fn beta_to_zero_agrees_with_the_expected_return_solution() {
             assert_eq!(s.run, s0.run, "beta {b}");
             assert_eq!(s.dist, s0.dist);
             // CE_β = mean + β·Var/2 + O(β²): within 1e-4 of the mean at |β| = 1e-6.
-            assert!((s.ce - s0.mean).abs() < 1e-4, "beta {b}: {} vs {}", s.ce, s0.mean);
+            assert!(
+                (s.ce - s0.mean).abs() < 1e-4,
+                "beta {b}: {} vs {}",
+                s.ce,
+                s0.mean
+            );
         }
     }
 }
@@ -82,11 +87,17 @@ fn ce_of_the_distribution_is_the_value_at_the_start_and_the_policy_moves_with_be
     let mut runs_prev = 0;
     for b in [-0.3, -0.1, -0.03, 0.0, 0.03, 0.1, 0.3] {
         let s = solve(&c, 200, b, 0.05);
-        assert!((s.ce - s.value[0]).abs() < 1e-9 * (1.0 + s.ce.abs()), "beta {b}");
+        assert!(
+            (s.ce - s.value[0]).abs() < 1e-9 * (1.0 + s.ce.abs()),
+            "beta {b}"
+        );
         assert!(s.stationary);
         assert!((s.dist.iter().map(|d| d.1).sum::<f64>() - 1.0).abs() < 1e-12);
         let runs = s.run.iter().filter(|&&r| r).count();
-        assert!(runs >= runs_prev, "risk seeking runs at least as much: beta {b}");
+        assert!(
+            runs >= runs_prev,
+            "risk seeking runs at least as much: beta {b}"
+        );
         runs_prev = runs;
     }
     // The documented defaults: all walk at β = −0.3, run at 0..4 at β = 0, at 0..8 at 0.3.
@@ -134,15 +145,24 @@ fn exact_distribution_matches_monte_carlo_of_the_soa_environment() {
         let mc = monte_carlo(&c, &s.run, n);
         assert_eq!(mc.len(), n);
         for &r in &mc {
-            assert!(s.dist.iter().any(|d| d.0 == r), "return {r} not in the support");
+            assert!(
+                s.dist.iter().any(|d| d.0 == r),
+                "return {r} not in the support"
+            );
         }
         for &(r, p) in &s.dist {
             let f = mc.iter().filter(|&&x| x == r).count() as f64 / n as f64;
             let se = (p * (1.0 - p) / n as f64).sqrt();
-            assert!((f - p).abs() <= 5.0 * se + 1e-12, "beta {b} return {r}: {f} vs {p}");
+            assert!(
+                (f - p).abs() <= 5.0 * se + 1e-12,
+                "beta {b} return {r}: {f} vs {p}"
+            );
         }
         let mean = mc.iter().sum::<f64>() / n as f64;
         let var: f64 = s.dist.iter().map(|&(r, p)| p * (r - s.mean).powi(2)).sum();
-        assert!((mean - s.mean).abs() <= 5.0 * (var / n as f64).sqrt(), "beta {b}");
+        assert!(
+            (mean - s.mean).abs() <= 5.0 * (var / n as f64).sqrt(),
+            "beta {b}"
+        );
     }
 }
