@@ -12,6 +12,7 @@ pub mod cli;
 pub mod config;
 pub mod critic;
 pub mod em;
+pub mod env;
 pub mod evaluate;
 pub mod grid;
 pub mod optim;
@@ -19,7 +20,10 @@ pub mod policy;
 pub mod real;
 pub mod record;
 pub mod report;
+pub mod risky_chain;
 pub mod rng;
 pub mod simd;
+pub mod solve;
+
 pub mod store;
 pub mod sweep;
