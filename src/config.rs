@@ -11,6 +11,16 @@ use crate::cartpole::Physics;
 use crate::optim::{OptimizerKind, Schedule};
 use serde::{Deserialize, Serialize};
 
+/// Upper bounds on the sizes a run allocates and loops over (README, "Grid reference"):
+/// far above any study's needs, low enough that a typo is refused before it runs.
+pub const MAX_HIDDEN: u32 = 4096;
+pub const MAX_STEPS: u32 = 100_000;
+pub const MAX_TRAIN_EPISODES: u32 = 10_000_000;
+pub const MAX_TEST_EPISODES: u32 = 1_000_000;
+pub const MAX_M_STEPS: u32 = 10_000;
+/// Steps one E-step can hold (episodes_per_iter × max_steps), the trainer's batch memory.
+pub const MAX_BATCH_STEPS: u64 = 10_000_000;
+
 /// Which return weights each step in the E-step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -161,12 +171,15 @@ impl RunConfig {
             }
         };
         fin("beta", c.beta)?;
-        if c.max_steps == 0 {
-            return Err("max_steps must be at least 1, got 0".into());
-        }
-        if c.hidden == 0 {
-            return Err("hidden must be at least 1, got 0".into());
-        }
+        let within = |k: &str, v: u32, max: u32| -> Result<(), String> {
+            if (1..=max).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{k} must be in 1 ..= {max}, got {v}"))
+            }
+        };
+        within("max_steps", c.max_steps, MAX_STEPS)?;
+        within("hidden", c.hidden, MAX_HIDDEN)?;
         if !(c.gamma > 0.0 && c.gamma <= 1.0) {
             return Err(format!("gamma must be in (0, 1], got {}", c.gamma));
         }
@@ -199,11 +212,14 @@ impl RunConfig {
         if c.episodes_per_iter == 0 {
             return Err("episodes_per_iter (N) must be at least 1, got 0".into());
         }
-        if c.m_steps == 0 {
-            return Err("m_steps (K) must be at least 1, got 0".into());
-        }
-        if c.train_episodes == 0 {
-            return Err("train_episodes must be at least 1, got 0".into());
+        within("m_steps (K)", c.m_steps, MAX_M_STEPS)?;
+        within("train_episodes", c.train_episodes, MAX_TRAIN_EPISODES)?;
+        if c.episodes_per_iter as u64 * c.max_steps as u64 > MAX_BATCH_STEPS {
+            return Err(format!(
+                "episodes_per_iter ({}) × max_steps ({}) must be at most {MAX_BATCH_STEPS} \
+                 (the steps one E-step holds)",
+                c.episodes_per_iter, c.max_steps
+            ));
         }
         if !c.train_episodes.is_multiple_of(c.episodes_per_iter) {
             return Err(format!(
@@ -211,9 +227,7 @@ impl RunConfig {
                 c.train_episodes, c.episodes_per_iter
             ));
         }
-        if c.test_episodes == 0 {
-            return Err("test_episodes must be at least 1, got 0".into());
-        }
+        within("test_episodes", c.test_episodes, MAX_TEST_EPISODES)?;
         check_physics("train_model", &c.train_model)?;
         if c.test_models.is_empty() {
             return Err("test models must not be empty".into());

@@ -16,12 +16,21 @@
 //!   models: [{length: 0.3}, {length: 0.5}]   # each agent is tested under every model
 //! ```
 //!
-//! Every bad input — unknown key, wrong type, non-finite β, zero episodes, γ outside (0, 1],
-//! empty or duplicated axis values — is a [`GridError`] naming the file, line, column, key
-//! and value, before anything runs. Past this module, configurations are trusted.
+//! Every bad input — unknown or duplicated key, wrong type, non-finite β, zero episodes, γ
+//! outside (0, 1], empty or duplicated axis values, sizes past the limits — is a
+//! [`GridError`] naming the file, line, column, key and value, before anything runs. Past
+//! this module, configurations are trusted.
+//!
+//! Two forms, one validator: the file above and the resolved grid of `DIR/grid.yaml`
+//! (`base:`, `axes:`, `seeds:`) are both read into one unchecked `Spec` by the same value
+//! visitors (each value checked where the parser still knows its position), then one
+//! `Spec::check` tries every combination of axis values. A combination that fails is
+//! located by parsing again with the blamed value as a target (serde_norway reports
+//! positions only for errors). The text is bounded first (size, nesting depth, one
+//! document) so the YAML parser never sees an input it would take long over.
 
 use crate::cartpole::Physics;
-use crate::config::{check_physics, RunConfig};
+use crate::config::{RunConfig, MAX_TEST_EPISODES};
 use serde::de::{self, DeserializeSeed, MapAccess, SeqAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
 use std::fmt;
@@ -169,9 +178,51 @@ fn check_value(key: &str, v: &Value) -> Result<(), String> {
         .map_err(|m| format!("key `{key}`: invalid value {v}: {m}"))
 }
 
+/// Largest grid file read (bytes); a longer one is refused after reading one byte more.
+pub const MAX_GRID_BYTES: usize = 1 << 20;
+/// Most runs one grid may have (the product of its axes and seeds).
+pub const MAX_RUNS: u64 = 10_000_000;
+/// Deepest nesting of `[`/`{` and of block indentation (columns) a grid file may use.
+pub const MAX_DEPTH: usize = 32;
+pub const MAX_INDENT: usize = 128;
+/// Most test models.
+pub const MAX_TEST_MODELS: usize = 1000;
+
+/// Where a value of the configuration came from, so a check that fails only once the whole
+/// grid is known (a run's combination of keys) can still point at the value in the file.
+#[derive(Clone, Debug, PartialEq)]
+enum Origin {
+    /// `config.KEY` (or `base.KEY` of a resolved grid).
+    Config(String),
+    /// The `i`-th value of grid axis `KEY`.
+    Axis(String, usize),
+}
+
+/// Parse context. A check that fails after parsing names an [`Origin`]; the text is then
+/// parsed again with that origin as `target`, and the parser fails on the value itself,
+/// so serde_norway attaches its line and column (it has no spans on success).
+#[derive(Default)]
+struct Ctx {
+    target: Option<(Origin, String)>,
+}
+
+impl Ctx {
+    fn hit<E: de::Error>(&self, o: &Origin) -> Result<(), E> {
+        match &self.target {
+            Some((t, m)) if t == o => Err(E::custom(m)),
+            _ => Ok(()),
+        }
+    }
+}
+
 /// A value of a known key, type-checked and validated while the YAML parser still knows
 /// where it is (so the error carries the value's line and column).
-struct ValueSeed<'a>(&'a str, Kind);
+struct ValueSeed<'a> {
+    key: &'a str,
+    kind: Kind,
+    origin: Origin,
+    ctx: &'a Ctx,
+}
 
 impl<'de> DeserializeSeed<'de> for ValueSeed<'_> {
     type Value = Value;
@@ -183,21 +234,22 @@ impl<'de> DeserializeSeed<'de> for ValueSeed<'_> {
 impl<'de> Visitor<'de> for ValueSeed<'_> {
     type Value = Value;
     fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-        match self.1 {
-            Kind::F64 => write!(f, "a number for key `{}`", self.0),
-            Kind::U32 => write!(f, "a non-negative integer for key `{}`", self.0),
-            Kind::Bool => write!(f, "true or false for key `{}`", self.0),
-            Kind::Enum(names) => write!(f, "one of {} for key `{}`", names.join(", "), self.0),
+        let k = self.key;
+        match self.kind {
+            Kind::F64 => write!(f, "a number for key `{k}`"),
+            Kind::U32 => write!(f, "a non-negative integer for key `{k}`"),
+            Kind::Bool => write!(f, "true or false for key `{k}`"),
+            Kind::Enum(names) => write!(f, "one of {} for key `{k}`", names.join(", ")),
         }
     }
     fn visit_bool<E: de::Error>(self, b: bool) -> Result<Value, E> {
-        match self.1 {
-            Kind::Bool => Ok(Value::Bool(b)),
+        match self.kind {
+            Kind::Bool => self.checked(Value::Bool(b)),
             _ => Err(E::invalid_type(de::Unexpected::Bool(b), &self)),
         }
     }
     fn visit_i64<E: de::Error>(self, v: i64) -> Result<Value, E> {
-        match self.1 {
+        match self.kind {
             Kind::F64 => self.checked(Value::F64(v as f64)),
             Kind::U32 => match u32::try_from(v) {
                 Ok(u) => self.checked(Value::U32(u)),
@@ -207,7 +259,7 @@ impl<'de> Visitor<'de> for ValueSeed<'_> {
         }
     }
     fn visit_u64<E: de::Error>(self, v: u64) -> Result<Value, E> {
-        match self.1 {
+        match self.kind {
             Kind::F64 => self.checked(Value::F64(v as f64)),
             Kind::U32 => match u32::try_from(v) {
                 Ok(u) => self.checked(Value::U32(u)),
@@ -217,14 +269,14 @@ impl<'de> Visitor<'de> for ValueSeed<'_> {
         }
     }
     fn visit_f64<E: de::Error>(self, v: f64) -> Result<Value, E> {
-        match self.1 {
+        match self.kind {
             Kind::F64 => self.checked(Value::F64(v)),
             _ => Err(E::invalid_type(de::Unexpected::Float(v), &self)),
         }
     }
     fn visit_str<E: de::Error>(self, s: &str) -> Result<Value, E> {
-        match self.1 {
-            Kind::Enum(names) if names.contains(&s) => Ok(Value::Str(s.to_string())),
+        match self.kind {
+            Kind::Enum(names) if names.contains(&s) => self.checked(Value::Str(s.to_string())),
             _ => Err(E::invalid_value(de::Unexpected::Str(s), &self)),
         }
     }
@@ -232,48 +284,68 @@ impl<'de> Visitor<'de> for ValueSeed<'_> {
 
 impl ValueSeed<'_> {
     fn checked<E: de::Error>(&self, v: Value) -> Result<Value, E> {
-        check_value(self.0, &v).map_err(E::custom)?;
+        check_value(self.key, &v).map_err(E::custom)?;
+        self.ctx.hit(&self.origin)?;
         Ok(v)
     }
 }
 
-/// A key of `config:` or `grid:`, rejected while the parser still knows where it is.
-struct KeySeed {
-    /// Where the key appears, for the message ("config" or "grid axis").
-    section: &'static str,
-    allow_seeds: bool,
+/// A mapping key from a fixed set, refused (at the key) when unknown or given twice.
+/// `seed` and `seeds` count as one key.
+struct FieldSeed<'a> {
+    /// What the keys are, for the message ("key", "grid axis", "key of `test`"…).
+    what: &'a str,
+    known: &'a dyn Fn(&str) -> bool,
+    list: &'a dyn Fn() -> String,
+    seen: &'a mut Vec<String>,
 }
 
-impl<'de> DeserializeSeed<'de> for KeySeed {
-    type Value = (String, Option<Kind>);
-    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+impl<'de> DeserializeSeed<'de> for FieldSeed<'_> {
+    type Value = String;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<String, D::Error> {
         d.deserialize_str(self)
     }
 }
 
-impl<'de> Visitor<'de> for KeySeed {
-    type Value = (String, Option<Kind>);
+impl<'de> Visitor<'de> for FieldSeed<'_> {
+    type Value = String;
     fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-        write!(f, "a configuration key")
+        write!(f, "a {} (one of {})", self.what, (self.list)())
     }
-    fn visit_str<E: de::Error>(self, k: &str) -> Result<Self::Value, E> {
-        if self.allow_seeds && (k == "seeds" || k == "seed") {
-            return Ok((k.to_string(), None));
+    fn visit_str<E: de::Error>(self, k: &str) -> Result<String, E> {
+        if !(self.known)(k) {
+            return Err(E::custom(format!(
+                "unknown {} `{k}` (known: {})",
+                self.what,
+                (self.list)()
+            )));
         }
-        match kind_of(k) {
-            Some(kind) => Ok((k.to_string(), Some(kind))),
-            None => Err(E::custom(format!(
-                "unknown {} `{k}` (known keys: {}{})",
-                self.section,
-                if self.allow_seeds { "seeds, " } else { "" },
-                key_names()
-            ))),
+        let canon = if k == "seed" { "seeds" } else { k };
+        if self.seen.iter().any(|s| s == canon) {
+            return Err(E::custom(format!(
+                "duplicate key `{k}`{}: each key may be given once",
+                if canon == "seeds" {
+                    " (`seed` and `seeds` are the same key)"
+                } else {
+                    ""
+                }
+            )));
         }
+        self.seen.push(canon.to_string());
+        Ok(k.to_string())
     }
 }
 
-/// A non-empty list of distinct values of one key.
-struct ListSeed<'a>(&'a str, Kind);
+fn one_of<'a>(names: &'a [&'a str]) -> (impl Fn(&str) -> bool + 'a, impl Fn() -> String + 'a) {
+    (move |k: &str| names.contains(&k), move || names.join(", "))
+}
+
+/// A non-empty list of distinct values of one grid axis.
+struct ListSeed<'a> {
+    key: &'a str,
+    kind: Kind,
+    ctx: &'a Ctx,
+}
 
 impl<'de> DeserializeSeed<'de> for ListSeed<'_> {
     type Value = Vec<Value>;
@@ -285,15 +357,30 @@ impl<'de> DeserializeSeed<'de> for ListSeed<'_> {
 impl<'de> Visitor<'de> for ListSeed<'_> {
     type Value = Vec<Value>;
     fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-        write!(f, "a list of values for grid axis `{}`", self.0)
+        write!(f, "a list of values for grid axis `{}`", self.key)
     }
     fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<Value>, A::Error> {
         let mut out: Vec<Value> = Vec::new();
-        while let Some(v) = seq.next_element_seed(ValueSeed(self.0, self.1))? {
-            if out.contains(&v) {
+        let mut seen = std::collections::HashSet::new();
+        loop {
+            let seed = ValueSeed {
+                key: self.key,
+                kind: self.kind,
+                origin: Origin::Axis(self.key.to_string(), out.len()),
+                ctx: self.ctx,
+            };
+            let Some(v) = seq.next_element_seed(seed)? else {
+                break;
+            };
+            // -0.0 and 0.0 are the same value (one run, two run_ids otherwise).
+            let canon = match &v {
+                Value::F64(x) => format!("{:?}", x + 0.0),
+                v => v.to_string(),
+            };
+            if !seen.insert(canon) {
                 return Err(de::Error::custom(format!(
                     "grid axis `{}`: duplicate value {v}",
-                    self.0
+                    self.key
                 )));
             }
             out.push(v);
@@ -301,54 +388,70 @@ impl<'de> Visitor<'de> for ListSeed<'_> {
         if out.is_empty() {
             return Err(de::Error::custom(format!(
                 "grid axis `{}`: empty list (give at least one value)",
-                self.0
+                self.key
             )));
         }
         Ok(out)
     }
 }
 
-/// `config:` — single values, in file order.
-struct Patch(Vec<(String, Value)>);
+fn known_key(k: &str) -> bool {
+    kind_of(k).is_some()
+}
 
-impl<'de> Deserialize<'de> for Patch {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct V;
-        impl<'de> Visitor<'de> for V {
-            type Value = Patch;
-            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-                write!(f, "a mapping of configuration keys")
-            }
-            fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<Patch, A::Error> {
-                let mut out: Vec<(String, Value)> = Vec::new();
-                let seed = || KeySeed {
-                    section: "key",
-                    allow_seeds: false,
-                };
-                while let Some((k, kind)) = m.next_key_seed(seed())? {
-                    let kind = kind.expect("config keys have kinds");
-                    let v = m.next_value_seed(ValueSeed(&k, kind))?;
-                    out.push((k, v));
-                }
-                Ok(Patch(out))
-            }
-        }
-        d.deserialize_map(V)
+/// `config:` — single values, in file order.
+struct PatchSeed<'a>(&'a Ctx);
+
+impl<'de> DeserializeSeed<'de> for PatchSeed<'_> {
+    type Value = Vec<(String, Value)>;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+        d.deserialize_map(self)
     }
 }
 
-/// Seeds: a count (0..n), a list, or a half-open range.
+impl<'de> Visitor<'de> for PatchSeed<'_> {
+    type Value = Vec<(String, Value)>;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "a mapping of configuration keys")
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<Self::Value, A::Error> {
+        let mut out = Vec::new();
+        let mut seen = Vec::new();
+        loop {
+            let k = m.next_key_seed(FieldSeed {
+                what: "key",
+                known: &known_key,
+                list: &key_names,
+                seen: &mut seen,
+            })?;
+            let Some(k) = k else { break };
+            let kind = kind_of(&k).expect("known key");
+            let origin = Origin::Config(k.clone());
+            let v = m.next_value_seed(ValueSeed {
+                key: &k,
+                kind,
+                origin,
+                ctx: self.0,
+            })?;
+            out.push((k, v));
+        }
+        Ok(out)
+    }
+}
+
+/// Seeds: a count (0..n), a list, or a half-open range; at most [`MAX_RUNS`] of them,
+/// refused before anything of that size is allocated.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Seeds(pub Vec<u64>);
 
+fn too_many_seeds<E: de::Error>(n: u128) -> E {
+    E::custom(format!(
+        "key `seeds`: {n} seeds; a grid has at most {MAX_RUNS} runs"
+    ))
+}
+
 impl<'de> Deserialize<'de> for Seeds {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        #[derive(Deserialize)]
-        #[serde(deny_unknown_fields)]
-        struct Range {
-            start: u64,
-            end: u64,
-        }
         struct V;
         impl<'de> Visitor<'de> for V {
             type Value = Seeds;
@@ -364,6 +467,9 @@ impl<'de> Deserialize<'de> for Seeds {
                         "key `seeds`: invalid value 0: need at least one seed",
                     ));
                 }
+                if n > MAX_RUNS {
+                    return Err(too_many_seeds(n as u128));
+                }
                 Ok(Seeds((0..n).collect()))
             }
             fn visit_i64<E: de::Error>(self, n: i64) -> Result<Seeds, E> {
@@ -376,8 +482,9 @@ impl<'de> Deserialize<'de> for Seeds {
             }
             fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Seeds, A::Error> {
                 let mut out = Vec::new();
+                let mut seen = std::collections::HashSet::new();
                 while let Some(s) = seq.next_element::<u64>()? {
-                    if out.contains(&s) {
+                    if !seen.insert(s) {
                         return Err(de::Error::custom(format!(
                             "key `seeds`: duplicate value {s}"
                         )));
@@ -389,87 +496,861 @@ impl<'de> Deserialize<'de> for Seeds {
                 }
                 Ok(Seeds(out))
             }
-            fn visit_map<A: MapAccess<'de>>(self, m: A) -> Result<Seeds, A::Error> {
-                let r = Range::deserialize(de::value::MapAccessDeserializer::new(m))?;
-                if r.end <= r.start {
+            fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<Seeds, A::Error> {
+                let (mut start, mut end) = (None, None);
+                let mut seen = Vec::new();
+                let names = ["start", "end"];
+                let (known, list) = one_of(&names);
+                while let Some(k) = m.next_key_seed(FieldSeed {
+                    what: "key of `seeds`",
+                    known: &known,
+                    list: &list,
+                    seen: &mut seen,
+                })? {
+                    let v: u64 = m.next_value()?;
+                    if k == "start" {
+                        start = Some(v);
+                    } else {
+                        end = Some(v);
+                    }
+                }
+                let (Some(start), Some(end)) = (start, end) else {
+                    return Err(de::Error::custom(
+                        "key `seeds`: a range needs both `start` and `end`",
+                    ));
+                };
+                if end <= start {
                     return Err(de::Error::custom(format!(
-                        "key `seeds`: empty range start {} .. end {}",
-                        r.start, r.end
+                        "key `seeds`: empty range start {start} .. end {end}"
                     )));
                 }
-                Ok(Seeds((r.start..r.end).collect()))
+                if end - start > MAX_RUNS {
+                    return Err(too_many_seeds((end - start) as u128));
+                }
+                Ok(Seeds((start..end).collect()))
             }
         }
         d.deserialize_any(V)
     }
 }
 
-/// `grid:` — axes in file order, plus seeds.
-struct Axes {
-    axes: Vec<(String, Vec<Value>)>,
-    seeds: Option<Seeds>,
+fn too_many_runs<E: de::Error>() -> E {
+    E::custom(format!(
+        "the grid has more than {MAX_RUNS} runs (the product of its axes and seeds); \
+         split it into several grids"
+    ))
 }
 
-impl<'de> Deserialize<'de> for Axes {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct V;
-        impl<'de> Visitor<'de> for V {
-            type Value = Axes;
-            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-                write!(f, "a mapping from configuration keys to lists of values")
-            }
-            fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<Axes, A::Error> {
-                let mut axes: Vec<(String, Vec<Value>)> = Vec::new();
-                let mut seeds = None;
-                let seed = || KeySeed {
-                    section: "grid axis",
-                    allow_seeds: true,
-                };
-                while let Some((k, kind)) = m.next_key_seed(seed())? {
-                    let Some(kind) = kind else {
-                        seeds = Some(m.next_value::<Seeds>()?);
-                        continue;
-                    };
-                    let vals = m.next_value_seed(ListSeed(&k, kind))?;
-                    axes.push((k, vals));
-                }
-                Ok(Axes { axes, seeds })
-            }
-        }
-        d.deserialize_map(V)
+/// The product of the axis lengths and the seed count, or `None` past [`MAX_RUNS`].
+fn run_count(axes: &[(String, Vec<Value>)], seeds: usize) -> Option<u64> {
+    let mut n = seeds as u64;
+    for (_, v) in axes {
+        n = n.checked_mul(v.len() as u64)?;
+    }
+    (n <= MAX_RUNS).then_some(n)
+}
+
+/// `grid:` — axes in file order, plus seeds.
+struct AxesSeed<'a>(&'a Ctx);
+
+type AxesOut = (Vec<(String, Vec<Value>)>, Option<Seeds>);
+
+impl<'de> DeserializeSeed<'de> for AxesSeed<'_> {
+    type Value = AxesOut;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<AxesOut, D::Error> {
+        d.deserialize_map(self)
     }
 }
 
-/// A test-time model: physical parameters that differ from the nominal ones.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ModelSpec {
-    length: Option<f64>,
-    masspole: Option<f64>,
-    masscart: Option<f64>,
-    force_mag: Option<f64>,
+impl<'de> Visitor<'de> for AxesSeed<'_> {
+    type Value = AxesOut;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "a mapping from configuration keys to lists of values")
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<AxesOut, A::Error> {
+        let mut axes: Vec<(String, Vec<Value>)> = Vec::new();
+        let mut seeds = None;
+        let mut seen = Vec::new();
+        let known = |k: &str| k == "seeds" || k == "seed" || known_key(k);
+        let list = || format!("seeds, {}", key_names());
+        while let Some(k) = m.next_key_seed(FieldSeed {
+            what: "grid axis",
+            known: &known,
+            list: &list,
+            seen: &mut seen,
+        })? {
+            if k == "seeds" || k == "seed" {
+                seeds = Some(m.next_value::<Seeds>()?);
+            } else {
+                let kind = kind_of(&k).expect("known key");
+                let vals = m.next_value_seed(ListSeed {
+                    key: &k,
+                    kind,
+                    ctx: self.0,
+                })?;
+                axes.push((k, vals));
+            }
+            let ns = seeds.as_ref().map_or(1, |s| s.0.len());
+            if run_count(&axes, ns).is_none() {
+                return Err(too_many_runs());
+            }
+        }
+        Ok((axes, seeds))
+    }
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct TestSpec {
-    episodes: Option<u32>,
-    greedy: Option<bool>,
-    models: Option<Vec<ModelSpec>>,
+/// The axes of a resolved grid: `[[KEY, [VALUES]], …]`, validated like `grid:`.
+struct ResolvedAxesSeed<'a>(&'a Ctx);
+
+impl<'de> DeserializeSeed<'de> for ResolvedAxesSeed<'_> {
+    type Value = Vec<(String, Vec<Value>)>;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+        d.deserialize_seq(self)
+    }
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct GridFile {
-    name: String,
-    #[serde(default)]
+impl<'de> Visitor<'de> for ResolvedAxesSeed<'_> {
+    type Value = Vec<(String, Vec<Value>)>;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "a list of [key, [values]] pairs")
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+        let mut seen = Vec::new();
+        let mut axes = Vec::new();
+        while let Some(a) = seq.next_element_seed(AxisPair {
+            ctx: self.0,
+            seen: &mut seen,
+        })? {
+            axes.push(a);
+            if run_count(&axes, 1).is_none() {
+                return Err(too_many_runs());
+            }
+        }
+        Ok(axes)
+    }
+}
+
+struct AxisPair<'a> {
+    ctx: &'a Ctx,
+    seen: &'a mut Vec<String>,
+}
+
+impl<'de> DeserializeSeed<'de> for AxisPair<'_> {
+    type Value = (String, Vec<Value>);
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+        d.deserialize_seq(self)
+    }
+}
+
+impl<'de> Visitor<'de> for AxisPair<'_> {
+    type Value = (String, Vec<Value>);
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "a pair [key, [values]]")
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+        let missing = || -> A::Error { de::Error::custom("a grid axis is a pair [key, [values]]") };
+        let k = seq
+            .next_element_seed(FieldSeed {
+                what: "grid axis",
+                known: &known_key,
+                list: &key_names,
+                seen: self.seen,
+            })?
+            .ok_or_else(missing)?;
+        let kind = kind_of(&k).expect("known key");
+        let vals = seq
+            .next_element_seed(ListSeed {
+                key: &k,
+                kind,
+                ctx: self.ctx,
+            })?
+            .ok_or_else(missing)?;
+        if seq.next_element::<de::IgnoredAny>()?.is_some() {
+            return Err(missing());
+        }
+        Ok((k, vals))
+    }
+}
+
+/// A physical model (`test.models[i]`, or `train_model`/`test_models[i]` of a resolved
+/// grid, where `gravity` and `tau` appear too but must keep their fixed values).
+struct ModelSeed<'a> {
+    resolved: bool,
+    /// Models before this one, to refuse a duplicate at its own position.
+    before: &'a [Physics],
+    what: &'a str,
+}
+
+impl<'de> DeserializeSeed<'de> for ModelSeed<'_> {
+    type Value = Physics;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Physics, D::Error> {
+        d.deserialize_map(self)
+    }
+}
+
+impl<'de> Visitor<'de> for ModelSeed<'_> {
+    type Value = Physics;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(
+            f,
+            "a model mapping {{length, masspole, masscart, force_mag}}"
+        )
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<Physics, A::Error> {
+        let names: &[&str] = if self.resolved {
+            &[
+                "gravity",
+                "masscart",
+                "masspole",
+                "length",
+                "force_mag",
+                "tau",
+            ]
+        } else {
+            &["length", "masspole", "masscart", "force_mag"]
+        };
+        let (known, list) = one_of(names);
+        let what = format!("key of `{}`", self.what);
+        let mut seen = Vec::new();
+        let mut p = Physics::default();
+        while let Some(k) = m.next_key_seed(FieldSeed {
+            what: &what,
+            known: &known,
+            list: &list,
+            seen: &mut seen,
+        })? {
+            let v = m.next_value_seed(PhysSeed {
+                key: &k,
+                what: self.what,
+            })?;
+            match k.as_str() {
+                "length" => p.length = v,
+                "masspole" => p.masspole = v,
+                "masscart" => p.masscart = v,
+                "force_mag" => p.force_mag = v,
+                _ => {} // gravity, tau: checked equal to the fixed value
+            }
+        }
+        if self.before.contains(&p) {
+            return Err(de::Error::custom(format!(
+                "key `{}`: duplicate model (the same as an earlier one)",
+                self.what
+            )));
+        }
+        Ok(p)
+    }
+}
+
+/// One physical parameter, finite and > 0 (gravity and tau: their fixed value).
+struct PhysSeed<'a> {
+    key: &'a str,
+    what: &'a str,
+}
+
+impl<'de> DeserializeSeed<'de> for PhysSeed<'_> {
+    type Value = f64;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<f64, D::Error> {
+        d.deserialize_f64(self)
+    }
+}
+
+impl<'de> Visitor<'de> for PhysSeed<'_> {
+    type Value = f64;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "a number for `{}.{}`", self.what, self.key)
+    }
+    fn visit_i64<E: de::Error>(self, v: i64) -> Result<f64, E> {
+        self.visit_f64(v as f64)
+    }
+    fn visit_u64<E: de::Error>(self, v: u64) -> Result<f64, E> {
+        self.visit_f64(v as f64)
+    }
+    fn visit_f64<E: de::Error>(self, v: f64) -> Result<f64, E> {
+        let d = Physics::default();
+        let fixed = match self.key {
+            "gravity" => Some(d.gravity),
+            "tau" => Some(d.tau),
+            _ => None,
+        };
+        let bad = match fixed {
+            Some(f) if v != f => Some(format!("is fixed at {f:?}")),
+            _ if !(v.is_finite() && v > 0.0) => Some("must be finite and > 0".into()),
+            _ => None,
+        };
+        match bad {
+            Some(why) => Err(E::custom(format!(
+                "key `{}.{}`: invalid value {v:?}: {why}",
+                self.what, self.key
+            ))),
+            None => Ok(v),
+        }
+    }
+}
+
+/// A list of models: non-empty, distinct, at most [`MAX_TEST_MODELS`].
+struct ModelsSeed {
+    resolved: bool,
+}
+
+impl<'de> DeserializeSeed<'de> for ModelsSeed {
+    type Value = Vec<Physics>;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Vec<Physics>, D::Error> {
+        d.deserialize_seq(self)
+    }
+}
+
+impl<'de> Visitor<'de> for ModelsSeed {
+    type Value = Vec<Physics>;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "a list of models")
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<Physics>, A::Error> {
+        let mut out = Vec::new();
+        loop {
+            let what = format!("test.models[{}]", out.len());
+            let Some(p) = seq.next_element_seed(ModelSeed {
+                resolved: self.resolved,
+                before: &out,
+                what: &what,
+            })?
+            else {
+                break;
+            };
+            if out.len() == MAX_TEST_MODELS {
+                return Err(de::Error::custom(format!(
+                    "key `test.models`: more than {MAX_TEST_MODELS} models"
+                )));
+            }
+            out.push(p);
+        }
+        if out.is_empty() {
+            return Err(de::Error::custom(
+                "key `test.models`: empty list (give at least one model, or leave it out)",
+            ));
+        }
+        Ok(out)
+    }
+}
+
+/// `test.episodes` (and `test_episodes` of a resolved grid): 1 ..= MAX_TEST_EPISODES.
+struct TestEpisodesSeed;
+
+impl<'de> DeserializeSeed<'de> for TestEpisodesSeed {
+    type Value = u32;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<u32, D::Error> {
+        d.deserialize_u64(self)
+    }
+}
+
+impl<'de> Visitor<'de> for TestEpisodesSeed {
+    type Value = u32;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "a positive integer for key `test.episodes`")
+    }
+    fn visit_i64<E: de::Error>(self, v: i64) -> Result<u32, E> {
+        match u64::try_from(v) {
+            Ok(u) => self.visit_u64(u),
+            Err(_) => Err(E::invalid_value(de::Unexpected::Signed(v), &self)),
+        }
+    }
+    fn visit_u64<E: de::Error>(self, v: u64) -> Result<u32, E> {
+        if v == 0 || v > MAX_TEST_EPISODES as u64 {
+            return Err(E::custom(format!(
+                "key `test.episodes`: invalid value {v}: must be in 1 ..= {MAX_TEST_EPISODES}"
+            )));
+        }
+        Ok(v as u32)
+    }
+}
+
+/// `test:` of the ordinary form.
+struct TestSeed;
+
+type TestOut = (Option<u32>, Option<bool>, Option<Vec<Physics>>);
+
+impl<'de> DeserializeSeed<'de> for TestSeed {
+    type Value = TestOut;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<TestOut, D::Error> {
+        d.deserialize_map(self)
+    }
+}
+
+impl<'de> Visitor<'de> for TestSeed {
+    type Value = TestOut;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "a mapping {{episodes, greedy, models}}")
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<TestOut, A::Error> {
+        let names = ["episodes", "greedy", "models"];
+        let (known, list) = one_of(&names);
+        let mut seen = Vec::new();
+        let mut out: TestOut = (None, None, None);
+        while let Some(k) = m.next_key_seed(FieldSeed {
+            what: "key of `test`",
+            known: &known,
+            list: &list,
+            seen: &mut seen,
+        })? {
+            match k.as_str() {
+                "episodes" => out.0 = Some(m.next_value_seed(TestEpisodesSeed)?),
+                "greedy" => out.1 = Some(m.next_value()?),
+                _ => out.2 = Some(m.next_value_seed(ModelsSeed { resolved: false })?),
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// `base:` of a resolved grid: a whole [`RunConfig`], read key by key into the same
+/// patch `config:` gives (so every value passes the same checks).
+struct BaseSeed<'a> {
+    ctx: &'a Ctx,
+    spec: &'a mut Spec,
+}
+
+/// Keys of [`KEYS`] that live in `train_model` in a resolved grid.
+fn in_train_model(k: &str) -> bool {
+    matches!(k, "length" | "masspole" | "masscart" | "force_mag")
+}
+
+impl<'de> DeserializeSeed<'de> for BaseSeed<'_> {
+    type Value = ();
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+        d.deserialize_map(self)
+    }
+}
+
+impl<'de> Visitor<'de> for BaseSeed<'_> {
+    type Value = ();
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "a mapping of resolved configuration keys")
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<(), A::Error> {
+        const EXTRA: &[&str] = &[
+            "seed",
+            "train_model",
+            "test_episodes",
+            "test_greedy",
+            "test_models",
+        ];
+        let known = |k: &str| EXTRA.contains(&k) || (known_key(k) && !in_train_model(k));
+        let list = || {
+            let mut v: Vec<&str> = KEYS
+                .iter()
+                .map(|(k, _)| *k)
+                .filter(|k| !in_train_model(k))
+                .collect();
+            v.extend(EXTRA);
+            v.join(", ")
+        };
+        let mut seen = Vec::new();
+        while let Some(k) = m.next_key_seed(FieldSeed {
+            what: "key of `base`",
+            known: &known,
+            list: &list,
+            seen: &mut seen,
+        })? {
+            match k.as_str() {
+                "seed" => {
+                    let s: u64 = m.next_value()?;
+                    if s != 0 {
+                        return Err(de::Error::custom(format!(
+                            "key `base.seed`: invalid value {s}: must be 0 (each run's seed comes from `seeds`)"
+                        )));
+                    }
+                }
+                "train_model" => {
+                    let p = m.next_value_seed(ModelSeed {
+                        resolved: true,
+                        before: &[],
+                        what: "train_model",
+                    })?;
+                    let d = Physics::default();
+                    for (key, v, dv) in [
+                        ("length", p.length, d.length),
+                        ("masspole", p.masspole, d.masspole),
+                        ("masscart", p.masscart, d.masscart),
+                        ("force_mag", p.force_mag, d.force_mag),
+                    ] {
+                        if v != dv {
+                            self.spec.config.push((key.to_string(), Value::F64(v)));
+                        }
+                    }
+                }
+                "test_episodes" => self.spec.test.0 = Some(m.next_value_seed(TestEpisodesSeed)?),
+                "test_greedy" => self.spec.test.1 = Some(m.next_value()?),
+                "test_models" => {
+                    self.spec.test.2 = Some(m.next_value_seed(ModelsSeed { resolved: true })?)
+                }
+                _ => {
+                    let kind = kind_of(&k).expect("known key");
+                    let v = m.next_value_seed(ValueSeed {
+                        key: &k,
+                        kind,
+                        origin: Origin::Config(k.clone()),
+                        ctx: self.ctx,
+                    })?;
+                    self.spec.config.push((k, v));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `name`: a simple file name (it names `results/<name>`), checked at its position.
+struct NameSeed;
+
+impl<'de> DeserializeSeed<'de> for NameSeed {
+    type Value = String;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<String, D::Error> {
+        d.deserialize_str(self)
+    }
+}
+
+impl<'de> Visitor<'de> for NameSeed {
+    type Value = String;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "a name made of A-Z a-z 0-9 . _ -")
+    }
+    fn visit_str<E: de::Error>(self, s: &str) -> Result<String, E> {
+        let ok = !s.is_empty()
+            && s.len() <= 255
+            && s != "."
+            && s != ".."
+            && s.bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b"._-".contains(&b));
+        if !ok {
+            return Err(E::custom(format!(
+                "key `name`: invalid value {s:?}: a name is a simple file name of 1 to 255 \
+                 characters A-Z a-z 0-9 . _ - (not `.` or `..`)"
+            )));
+        }
+        Ok(s.to_string())
+    }
+}
+
+/// `dataset_id` of a resolved grid: lower-case hex, 1 to 64 digits.
+struct IdSeed;
+
+impl<'de> DeserializeSeed<'de> for IdSeed {
+    type Value = String;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<String, D::Error> {
+        d.deserialize_str(self)
+    }
+}
+
+impl<'de> Visitor<'de> for IdSeed {
+    type Value = String;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "a hexadecimal dataset id")
+    }
+    fn visit_str<E: de::Error>(self, s: &str) -> Result<String, E> {
+        if s.is_empty() || s.len() > 64 || !s.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(E::custom(format!(
+                "key `dataset_id`: invalid value {s:?}: 1 to 64 hexadecimal digits"
+            )));
+        }
+        Ok(s.to_string())
+    }
+}
+
+/// A grid as written, in either form, before the checks that need all of it.
+#[derive(Default)]
+struct Spec {
+    name: Option<String>,
     description: Option<String>,
-    #[serde(default)]
-    config: Option<Patch>,
-    #[serde(default)]
-    grid: Option<Axes>,
-    #[serde(default)]
-    test: Option<TestSpec>,
+    dataset_id: Option<String>,
+    config: Vec<(String, Value)>,
+    axes: Vec<(String, Vec<Value>)>,
+    seeds: Option<Seeds>,
+    test: TestOut,
+}
+
+/// The whole file: the ordinary form (`config:`, `grid:`, `test:`) or the resolved form
+/// (`base:`, `axes:`, `seeds:`, as in `DIR/grid.yaml`); both fill one [`Spec`].
+struct TopSeed<'a>(&'a Ctx);
+
+impl<'de> DeserializeSeed<'de> for TopSeed<'_> {
+    type Value = Spec;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Spec, D::Error> {
+        d.deserialize_map(self)
+    }
+}
+
+impl<'de> Visitor<'de> for TopSeed<'_> {
+    type Value = Spec;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "a grid mapping (name, config, grid, test)")
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<Spec, A::Error> {
+        const ORDINARY: &[&str] = &["config", "grid", "test"];
+        const RESOLVED: &[&str] = &["base", "axes", "seeds", "dataset_id"];
+        let names = [
+            "name",
+            "description",
+            "config",
+            "grid",
+            "test",
+            "base",
+            "axes",
+            "seeds",
+            "dataset_id",
+        ];
+        let (known, list) = one_of(&names);
+        let mut seen = Vec::new();
+        let mut spec = Spec::default();
+        while let Some(k) = m.next_key_seed(FieldSeed {
+            what: "top-level key",
+            known: &known,
+            list: &list,
+            seen: &mut seen,
+        })? {
+            match k.as_str() {
+                "name" => spec.name = Some(m.next_value_seed(NameSeed)?),
+                "description" => spec.description = Some(m.next_value()?),
+                "config" => {
+                    let p = m.next_value_seed(PatchSeed(self.0))?;
+                    spec.config.extend(p);
+                }
+                "grid" => {
+                    let (axes, seeds) = m.next_value_seed(AxesSeed(self.0))?;
+                    spec.axes = axes;
+                    spec.seeds = seeds;
+                }
+                "test" => spec.test = m.next_value_seed(TestSeed)?,
+                "base" => m.next_value_seed(BaseSeed {
+                    ctx: self.0,
+                    spec: &mut spec,
+                })?,
+                "axes" => spec.axes = m.next_value_seed(ResolvedAxesSeed(self.0))?,
+                "seeds" => spec.seeds = Some(m.next_value::<Seeds>()?),
+                _ => spec.dataset_id = Some(m.next_value_seed(IdSeed)?),
+            }
+        }
+        let has = |set: &[&str]| seen.iter().any(|s| set.contains(&s.as_str()));
+        if has(ORDINARY) && has(RESOLVED) {
+            return Err(de::Error::custom(
+                "a grid is either ordinary (config, grid, test) or resolved (base, axes, \
+                 seeds, as in DIR/grid.yaml), not both",
+            ));
+        }
+        if has(RESOLVED) && !(has(&["base"]) && has(&["axes"]) && has(&["seeds"])) {
+            return Err(de::Error::custom(
+                "a resolved grid (as in DIR/grid.yaml) needs `base`, `axes` and `seeds`",
+            ));
+        }
+        if spec.name.is_none() {
+            return Err(de::Error::missing_field("name"));
+        }
+        let ns = spec.seeds.as_ref().map_or(1, |s| s.0.len());
+        if run_count(&spec.axes, ns).is_none() {
+            return Err(too_many_runs());
+        }
+        Ok(spec)
+    }
+}
+
+fn yaml_error(e: serde_norway::Error, file: &str) -> GridError {
+    let loc = e
+        .location()
+        .map(|l| format!(":{}:{}", l.line(), l.column()))
+        .unwrap_or_default();
+    // serde_norway appends "at line L column C" itself; keep our own form only.
+    let msg = e.to_string();
+    let msg = match msg.rfind(" at line ") {
+        Some(i) if loc.len() > 1 => msg[..i].to_string(),
+        _ => msg,
+    };
+    GridError {
+        file: file.to_string(),
+        loc,
+        msg,
+    }
+}
+
+fn parse_spec(text: &str, file: &str, ctx: &Ctx) -> Result<Spec, GridError> {
+    TopSeed(ctx)
+        .deserialize(serde_norway::Deserializer::from_str(text))
+        .map_err(|e| yaml_error(e, file))
+}
+
+/// Refuse, before the YAML parser sees it, a text it would take long over or could not
+/// locate an error in: nesting deeper than [`MAX_DEPTH`] flow levels or [`MAX_INDENT`]
+/// columns, and a second document. Returns (line, column, message), 1-based.
+fn prescan(text: &str) -> Result<(), (usize, usize, String)> {
+    let (mut depth, mut dq, mut sq) = (0usize, false, false);
+    let (mut content, mut ended) = (false, false);
+    for (ln, line) in text.lines().enumerate() {
+        let ln = ln + 1;
+        if !dq && !sq {
+            let marker = |m: &str| {
+                line.strip_prefix(m)
+                    .is_some_and(|r| r.is_empty() || r.starts_with([' ', '\t']))
+            };
+            if marker("---") {
+                if content || ended {
+                    return Err((
+                        ln,
+                        1,
+                        "a second YAML document: a grid file holds one".into(),
+                    ));
+                }
+                let rest = line[3..].trim();
+                if !rest.is_empty() && !rest.starts_with('#') {
+                    content = true;
+                }
+                continue;
+            }
+            if marker("...") {
+                ended = true;
+                continue;
+            }
+            let rest = line.trim_start_matches(' ');
+            if rest.trim().is_empty() || rest.starts_with('#') {
+                continue;
+            }
+            if ended {
+                return Err((
+                    ln,
+                    1,
+                    "a second YAML document: a grid file holds one".into(),
+                ));
+            }
+            content = true;
+            let mut col = line.len() - rest.len();
+            let mut r = rest;
+            while let Some(t) = r.strip_prefix("- ").or_else(|| r.strip_prefix("? ")) {
+                let t2 = t.trim_start_matches(' ');
+                col += r.len() - t2.len();
+                r = t2;
+            }
+            if col > MAX_INDENT {
+                return Err((
+                    ln,
+                    col + 1,
+                    format!("nested deeper than {MAX_INDENT} columns"),
+                ));
+            }
+        }
+        let mut prev = ' ';
+        let mut chars = line.chars().enumerate();
+        while let Some((i, c)) = chars.next() {
+            if dq {
+                match c {
+                    '\\' => {
+                        chars.next();
+                    }
+                    '"' => dq = false,
+                    _ => {}
+                }
+            } else if sq {
+                if c == '\'' {
+                    sq = false;
+                }
+            } else {
+                let token_start = prev.is_whitespace() || "[{,:".contains(prev);
+                match c {
+                    '#' if prev.is_whitespace() => break,
+                    '"' if token_start => dq = true,
+                    '\'' if token_start => sq = true,
+                    '[' | '{' => {
+                        depth += 1;
+                        if depth > MAX_DEPTH {
+                            return Err((
+                                ln,
+                                i + 1,
+                                format!("nested deeper than {MAX_DEPTH} levels of [ and {{"),
+                            ));
+                        }
+                    }
+                    ']' | '}' => depth = depth.saturating_sub(1),
+                    _ => {}
+                }
+            }
+            prev = c;
+        }
+    }
+    Ok(())
+}
+
+impl Spec {
+    /// The checks that need the whole grid: every run's combination of keys
+    /// ([`RunConfig::check`]). A failure names the origin of the value to blame: the
+    /// axis the message mentions first, else the `config:` key it mentions first.
+    fn check(self) -> Result<Grid, (Option<Origin>, String)> {
+        let mut base = RunConfig::default();
+        for (k, v) in &self.config {
+            set_key(&mut base, k, v);
+        }
+        let (episodes, greedy, models) = self.test;
+        if let Some(e) = episodes {
+            base.test_episodes = e;
+        }
+        if let Some(g) = greedy {
+            base.test_greedy = g;
+        }
+        if let Some(ms) = models {
+            base.test_models = ms;
+        }
+        let grid = Grid {
+            name: self.name.expect("name checked"),
+            description: self.description,
+            dataset_id: self.dataset_id,
+            base,
+            axes: self.axes,
+            seeds: self.seeds.map(|s| s.0).unwrap_or_else(|| vec![0]),
+        };
+        // Seeds never take part in a check: one run per combination of axis values.
+        let ns = grid.seeds.len() as u64;
+        for combo in 0..grid.n_runs() / ns {
+            let r = grid.run(combo * ns);
+            let Err(m) = r.config.check() else { continue };
+            // Where the message first names key `k` as a whole word.
+            let mention = |k: &str| {
+                let word = |c: Option<char>| c.is_some_and(|c| c.is_alphanumeric() || c == '_');
+                m.match_indices(k).map(|(i, _)| i).find(|&i| {
+                    !word(m[..i].chars().next_back()) && !word(m[i + k.len()..].chars().next())
+                })
+            };
+            let axis = grid
+                .axes
+                .iter()
+                .enumerate()
+                .filter_map(|(i, a)| mention(&a.0).map(|p| (p, i, a)))
+                .min_by_key(|(p, _, _)| *p)
+                .map(|(_, i, a)| (i, a));
+            let origin = match axis {
+                Some((ai, (k, vals))) => {
+                    // This run's value of axis `ai` (mixed radix, seeds fastest).
+                    let inner: u64 = grid.axes[ai + 1..]
+                        .iter()
+                        .map(|(_, v)| v.len() as u64)
+                        .product();
+                    let i = (combo / inner) % vals.len() as u64;
+                    Some(Origin::Axis(k.clone(), i as usize))
+                }
+                None => {
+                    let first = self
+                        .config
+                        .iter()
+                        .filter_map(|(k, _)| mention(k).map(|p| (p, k)))
+                        .min_by_key(|(p, _)| *p);
+                    first.map(|(_, k)| Origin::Config(k.clone()))
+                }
+            };
+            let where_ = grid
+                .axis_names()
+                .iter()
+                .zip(&r.axis_values)
+                .filter(|(k, _)| *k != "seed")
+                .map(|(k, v)| format!("{k}={v}"))
+                .collect::<Vec<_>>()
+                .join(", ");
+            return Err((origin, format!("run {} ({where_}): {m}", r.run_id)));
+        }
+        Ok(grid)
+    }
 }
 
 /// A grid after validation: everything needed to enumerate its runs, and nothing else.
@@ -478,6 +1359,9 @@ pub struct Grid {
     pub name: String,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub description: Option<String>,
+    /// The dataset's identity in a resolved grid (`DIR/grid.yaml`); none in a grid file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dataset_id: Option<String>,
     /// The base configuration (defaults with `config:` applied; seed and β are per run).
     pub base: RunConfig,
     /// Grid axes in file order (seeds excluded).
@@ -496,132 +1380,64 @@ pub struct RunSpec {
 }
 
 impl Grid {
-    /// Parse and validate a grid file's text. `file` is used in error messages.
+    /// Parse and validate a grid file's text, in either form: the ordinary one or the
+    /// resolved one of `DIR/grid.yaml` (so a dataset can be resumed from its own
+    /// directory). Both go through the same checks. `file` is used in error messages.
     pub fn parse(text: &str, file: &str) -> Result<Grid, GridError> {
-        // A resolved grid (`DIR/grid.yaml`) is accepted too, so a dataset can be resumed
-        // or completed from its own directory.
-        if let Ok(serde_norway::Value::Mapping(m)) = serde_norway::from_str(text) {
-            if m.contains_key("base") && m.contains_key("axes") {
-                return Self::parse_resolved(text, file);
-            }
-        }
-        let raw: GridFile = serde_norway::from_str(text).map_err(|e| {
-            let loc = e
-                .location()
-                .map(|l| format!(":{}:{}", l.line(), l.column()))
-                .unwrap_or_default();
-            // serde_norway appends "at line L column C" itself; keep our own form only.
-            let msg = e.to_string();
-            let msg = match msg.rfind(" at line ") {
-                Some(i) if loc.len() > 1 => msg[..i].to_string(),
-                _ => msg,
-            };
-            GridError {
-                file: file.to_string(),
-                loc,
-                msg,
-            }
-        })?;
-        let err = |msg: String| GridError {
+        let at = |loc: String, msg: String| GridError {
             file: file.to_string(),
-            loc: String::new(),
+            loc,
             msg,
         };
-        if raw.name.trim().is_empty() || raw.name.contains(['/', '\\']) {
-            return Err(err(format!(
-                "key `name`: invalid value {:?}: a non-empty name without path separators",
-                raw.name
-            )));
+        if text.len() > MAX_GRID_BYTES {
+            return Err(at(
+                String::new(),
+                format!("larger than {MAX_GRID_BYTES} bytes: not a grid file"),
+            ));
         }
-        let mut base = RunConfig::default();
-        for (k, v) in raw.config.map(|p| p.0).unwrap_or_default() {
-            set_key(&mut base, &k, &v);
-        }
-        let (axes, seeds) = match raw.grid {
-            Some(a) => (a.axes, a.seeds.map(|s| s.0).unwrap_or_else(|| vec![0])),
-            None => (Vec::new(), vec![0]),
-        };
-        if let Some(t) = raw.test {
-            if let Some(e) = t.episodes {
-                base.test_episodes = e;
-            }
-            if let Some(g) = t.greedy {
-                base.test_greedy = g;
-            }
-            if let Some(ms) = t.models {
-                if ms.is_empty() {
-                    return Err(err("key `test.models`: empty list".into()));
-                }
-                base.test_models = ms
-                    .iter()
-                    .map(|m| {
-                        let d = Physics::default();
-                        Physics {
-                            length: m.length.unwrap_or(d.length),
-                            masspole: m.masspole.unwrap_or(d.masspole),
-                            masscart: m.masscart.unwrap_or(d.masscart),
-                            force_mag: m.force_mag.unwrap_or(d.force_mag),
-                            ..d
-                        }
-                    })
-                    .collect();
-                for (i, m) in base.test_models.iter().enumerate() {
-                    check_physics(&format!("test.models[{i}]"), m).map_err(err)?;
-                    if base.test_models[..i].contains(m) {
-                        return Err(err(format!("key `test.models`: model {i} is a duplicate")));
-                    }
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        prescan(text).map_err(|(l, c, m)| at(format!(":{l}:{c}"), m))?;
+        let spec = parse_spec(text, file, &Ctx::default())?;
+        spec.check().map_err(|(origin, msg)| match origin {
+            // Parse again, failing at the value that set the key: its position.
+            Some(o) => {
+                let ctx = Ctx {
+                    target: Some((o, msg.clone())),
+                };
+                match parse_spec(text, file, &ctx) {
+                    Err(e) => e,
+                    Ok(_) => at(String::new(), msg),
                 }
             }
-        }
-        let grid = Grid {
-            name: raw.name,
-            description: raw.description,
-            base,
-            axes,
-            seeds,
-        };
-        // Cross-key checks (e.g. train_episodes vs episodes_per_iter) on every run.
-        for r in grid.runs() {
-            r.config.check().map_err(|m| {
-                let where_ = grid
-                    .axis_names()
-                    .iter()
-                    .zip(&r.axis_values)
-                    .map(|(k, v)| format!("{k}={v}"))
-                    .collect::<Vec<_>>()
-                    .join(", ");
-                err(format!("run {} ({where_}): {m}", r.run_id))
-            })?;
-        }
-        Ok(grid)
+            None => at(String::new(), msg),
+        })
     }
 
-    fn parse_resolved(text: &str, file: &str) -> Result<Grid, GridError> {
-        let grid: Grid = serde_norway::from_str(text).map_err(|e| GridError {
-            file: file.to_string(),
-            loc: e
-                .location()
-                .map(|l| format!(":{}:{}", l.line(), l.column()))
-                .unwrap_or_default(),
-            msg: format!("not a valid resolved grid: {e}"),
-        })?;
-        for r in grid.runs() {
-            r.config.check().map_err(|m| GridError {
-                file: file.to_string(),
-                loc: String::new(),
-                msg: format!("run {}: {m}", r.run_id),
-            })?;
-        }
-        Ok(grid)
-    }
-
-    /// Read and validate a grid file.
+    /// Read and validate a grid file (at most [`MAX_GRID_BYTES`] are read).
     pub fn load(path: &Path) -> Result<Grid, GridError> {
+        use std::io::Read;
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| GridError {
+        let fail = |loc: String, msg: String| GridError {
             file: file.clone(),
-            loc: String::new(),
-            msg: format!("cannot read: {e}"),
+            loc,
+            msg,
+        };
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|f| f.take(MAX_GRID_BYTES as u64 + 1).read_to_end(&mut bytes))
+            .map_err(|e| fail(String::new(), format!("cannot read: {e}")))?;
+        if bytes.len() > MAX_GRID_BYTES {
+            return Err(fail(
+                String::new(),
+                format!("larger than {MAX_GRID_BYTES} bytes: not a grid file"),
+            ));
+        }
+        let text = String::from_utf8(bytes).map_err(|e| {
+            let good = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+            let line = good.iter().filter(|&&b| b == b'\n').count() + 1;
+            let last = good.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+            let col = String::from_utf8_lossy(&good[last..]).chars().count() + 1;
+            fail(format!(":{line}:{col}"), "not UTF-8 text".into())
         })?;
         Grid::parse(&text, &file)
     }
