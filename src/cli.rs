@@ -139,9 +139,9 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
                 .map(parse_shard)
                 .transpose()
                 .map_err(bad_input)?;
-            if threads == Some(0) {
-                return Err(bad_input("--threads 0: need at least one thread"));
-            }
+            let threads = threads
+                .map(|t| check_threads(t, &grid, shard))
+                .transpose()?;
             let out = out.unwrap_or_else(|| PathBuf::from("results").join(&grid.name));
             let mut opts = SweepOptions::new(out.clone());
             if let Some(t) = threads {
@@ -225,12 +225,7 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             reps,
             quiet,
         } => {
-            if !(0.0..1.0).contains(&sigma) || sigma.is_nan() {
-                return Err(bad_input(format!("--sigma {sigma}: must be in [0, 1)")));
-            }
-            if window == 0 {
-                return Err(bad_input("--window 0: must be at least 1"));
-            }
+            check_report_args(&dir, sigma, window, threshold, &by, reps)?;
             let opts = ReportOptions {
                 dir,
                 sigma,
@@ -245,6 +240,79 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             Ok(0)
         }
     }
+}
+
+/// Most worker threads `--threads` accepts.
+pub const MAX_THREADS: usize = 4096;
+
+/// `--threads`: 1 ..= [`MAX_THREADS`], clamped (with a warning) to the runs this
+/// invocation has, since a thread without a run only costs its start-up.
+fn check_threads(t: usize, grid: &Grid, shard: Option<(u64, u64)>) -> Result<usize, Failure> {
+    if t == 0 || t > MAX_THREADS {
+        return Err(bad_input(format!(
+            "--threads {t}: must be in 1 ..= {MAX_THREADS}"
+        )));
+    }
+    let (i, n) = shard.unwrap_or((0, 1));
+    let runs = (grid.n_runs() + n - 1 - i) / n;
+    if (t as u64) > runs.max(1) {
+        eprintln!(
+            "[rsem] --threads {t}: only {runs} runs to do, using {} threads",
+            runs.max(1)
+        );
+        return Ok(runs.max(1) as usize);
+    }
+    Ok(t)
+}
+
+/// `rsem report`'s options and DIR, refused (exit 2) before anything is read or written.
+fn check_report_args(
+    dir: &Path,
+    sigma: f64,
+    window: usize,
+    threshold: f64,
+    by: &[String],
+    reps: usize,
+) -> Result<(), Failure> {
+    if !(sigma > 0.0 && sigma < 1.0) {
+        return Err(bad_input(format!("--sigma {sigma}: must be in (0, 1)")));
+    }
+    if window == 0 {
+        return Err(bad_input("--window 0: must be at least 1"));
+    }
+    if !threshold.is_finite() {
+        return Err(bad_input(format!(
+            "--threshold {threshold}: must be finite"
+        )));
+    }
+    if reps == 0 {
+        return Err(bad_input("--reps 0: must be at least 1"));
+    }
+    let has_parts = std::fs::read_dir(dir.join("test_returns")).is_ok_and(|rd| {
+        rd.flatten()
+            .any(|e| e.path().extension().is_some_and(|x| x == "parquet"))
+    });
+    if !dir.is_dir() || !has_parts {
+        return Err(bad_input(format!(
+            "{} is not an rsem dataset with test returns (no {}/*.parquet)",
+            dir.display(),
+            dir.join("test_returns").display()
+        )));
+    }
+    let own = dir.join("grid.yaml");
+    if own.exists() && !by.is_empty() {
+        let g = Grid::load(&own).map_err(bad_input)?;
+        let axes = g.axis_names();
+        for a in by {
+            if !axes.contains(a) && a != "model" && a != "model_length" {
+                return Err(bad_input(format!(
+                    "--by {a}: unknown axis; the dataset's axes are {} (and `model`)",
+                    axes.join(", ")
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// `rsem status`: committed, missing and duplicated runs; exit 0 only if complete.
