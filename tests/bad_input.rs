@@ -277,7 +277,7 @@ fn run_count_is_checked_and_bounded() {
             .collect();
         text.push_str(&format!("  {k}: [{}]\n", vals.join(", ")));
     }
-    refused(&text, ":2:", &["more than 10000000 runs"]);
+    refused(&text, ":3:3", &["more than 10000000 runs"]);
     // 10^12 runs: refused at once instead of hanging `rsem grid`.
     let vals = |f: &str| {
         (1..=1000)
@@ -290,7 +290,7 @@ fn run_count_is_checked_and_bounded() {
         vals(".5"),
         vals(".25")
     );
-    refused(&big, ":2:", &["more than 10000000 runs"]);
+    refused(&big, ":3:3", &["more than 10000000 runs"]);
     refused(
         "name: t\ngrid:\n  seeds: 1000000000000\n",
         ":3:10",
