@@ -1224,6 +1224,9 @@ fn prescan(text: &str) -> Result<(), (usize, usize, String)> {
                 let t2 = t.trim_start_matches(' ');
                 col += r.len() - t2.len();
                 r = t2;
+                if col > MAX_INDENT {
+                    break;
+                }
             }
             if col > MAX_INDENT {
                 return Err((
