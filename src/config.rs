@@ -93,7 +93,8 @@ pub struct RunConfig {
     /// Initial step size α.
     pub lr: f64,
     pub schedule: Schedule,
-    /// The schedule's a (inverse) or per-step factor (exponential).
+    /// The schedule's a (inverse) or per-step factor (exponential). The default
+    /// `inverse` with a = 0.001 is ours, not the paper's or the authors' (see [`crate::optim`]).
     pub lr_decay: f64,
     /// What the schedule's k and Adam's bias correction count (see [`crate::optim`]).
     pub schedule_unit: ScheduleUnit,

@@ -4,10 +4,14 @@
 //! signed) and move θ along it. Adam follows PyTorch's `torch.optim.Adam` formula with
 //! `maximize=True`: m ← β₁m + (1−β₁)g, v ← β₂v + (1−β₂)g², θ ← θ + (α_k/(1−β₁ᵗ))·m/(√v/√(1−β₂ᵗ) + ε).
 //!
-//! The paper says only "Adam with decaying step sizes". The default here is the
-//! stochastic-approximation form α_k = α/(1 + a·k) that the authors' public code uses,
-//! with a = 0.001 (α halves over the paper's 1000 updates); `constant` and `exponential`
-//! (α·γᵏ) are the alternatives.
+//! The paper says only "Adam with decaying step sizes". The default here is **ours**: the
+//! stochastic-approximation form α_k = α/(1 + a·k) with a = 0.001 (α halves over the
+//! paper's 1000 updates). The authors' public scripts (MavridisChristos/RiskSensitiveRL,
+//! `run-cartpole-reinforce.py`) run a *constant* step size swept over {0.003, 0.005, 0.007,
+//! 0.01} for 2000 episodes; their `stepsize` helper has an inverse form too, but it is
+//! switched off there (a_outer = a_inner = 0) and, where on, compounds once per train loop
+//! of 10 episodes rather than once per update. `constant` reproduces their setting;
+//! `exponential` (α·γᵏ) is the other alternative.
 //!
 //! What k counts is [`ScheduleUnit`] (grid key `schedule_unit`): with `iteration` (the
 //! default) k is the EM iteration, from 0, and all K gradient steps of iteration k use α_k
