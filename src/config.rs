@@ -309,12 +309,6 @@ impl RunConfig {
                 c.critic_steps
             ));
         }
-        // The kernels exist (crate::critic); the trainer does not call them yet.
-        if c.baseline == Baseline::Critic {
-            return Err("baseline: critic is not yet wired into the trainer \
-                        (the critic kernels exist, src/critic.rs; the EM trainer does not use them yet)"
-                .into());
-        }
         within("test_episodes", c.test_episodes, MAX_TEST_EPISODES)?;
         check_physics("train_model", &c.train_model)?;
         if c.test_models.is_empty() {

@@ -5,7 +5,14 @@
 //!    `weighting: trajectory`): w_t = e^{βR_t} for β ≠ 0, and w_t = R_t for β = 0
 //!    (REINFORCE), where R_t is the discounted reward-to-go; optionally rescaled by a
 //!    constant power of two per run (`normalize`, [`step_weights`]).
-//! 2. **Baseline** — w − mean(w) or standardised over all N·T steps of the iteration.
+//! 2. **Baseline** — w − mean(w) or standardised over all N·T steps of the iteration; or,
+//!    with `baseline: critic`, w_t = y_t − V_{φ^k}(s_t), where y_t are the step-1 weights
+//!    and φ^k the lane's critic fitted on earlier iterations only ([`crate::critic`]).
+//!    Then (subtract-then-fit) the **critic fit**: `critic_steps` optimiser steps of the
+//!    critic on ½·mean_t (V_φ(s_t) − y_t)² over the iteration's sample (φ^k → φ^{k+1}),
+//!    at `critic_lr` under the same schedule and [`crate::optim::ScheduleUnit`] as the
+//!    policy (with `step`, counting the critic's own optimiser steps). A non-finite loss
+//!    or parameter marks the run diverged.
 //! 3. **M-step** — K gradient steps on L(θ) = Σ_{i,t} w_{i,t} log π_θ(a_{i,t}|s_{i,t})
 //!    over that *fixed* sample, each recomputing log π under the current θ. β > 0 ascends
 //!    L (maximise log p(O), eq. 6); β < 0 descends it (minimise log p(O′), eq. 7); so the
@@ -18,7 +25,7 @@
 //! that sample; the reward-to-go form (eq. 8) with K > 1 is not that bound's M-step.
 //!
 //! Layout: one trainer ([`train_queue`]) for every N and K. L lane slots each run one
-//! agent, with its own weights, its own β and seed, its own optimiser and random streams
+//! agent, with its own weights (and critic), its own β and seed, its own optimisers and random streams
 //! ([`crate::rng`]), on its own clock: the environment and the policy's forward pass run
 //! for all L lanes at once (lane-minor SIMD, [`crate::policy`]); when a lane's N-th
 //! episode of an iteration ends, that lane alone does steps 1–3 above (the M-step
@@ -28,6 +35,7 @@
 
 use crate::cartpole::{reset_state, Batch, LanePhysics};
 use crate::config::{Baseline, Reduce, RunConfig, Status, Weighting};
+use crate::critic::{self, CriticLayout};
 use crate::optim::{step_size, AdamParams, Optimizer, ScheduleUnit};
 use crate::policy::{self, Layout};
 use crate::real::Real;
@@ -83,7 +91,9 @@ pub fn normalize_exponent(beta: f64, max_steps: u32, gamma: f64) -> i32 {
 /// - β = 0: w = R (normalisation does not apply);
 /// - R is R_t (`RewardToGo`) or the whole return R_0 on every step (`Trajectory`);
 /// - then the baseline: w − mean(w), or (w − mean(w))/(std(w) + ε) with the unbiased std
-///   and ε = f32::EPSILON as in PyTorch's REINFORCE example.
+///   and ε = f32::EPSILON as in PyTorch's REINFORCE example. With `Baseline::Critic` the
+///   weights are returned as they are (as with `None`): they are the critic's targets y_t,
+///   and the trainer subtracts V_φ(s_t) ([`train_queue`], [`crate::critic`]).
 ///
 /// Finite range of raw weights (γ = 0.99, 200 steps: R ≤ R_max = 86.60): the trainer casts
 /// w to f32, so e^{βR} must stay below 3.4·10³⁸: β ≤ 88.72/86.60 = 1.024 (f32), and
@@ -128,7 +138,13 @@ pub fn step_weights(
             .map(|ep| (0..ep.len()).map(|t| weight(beta * ret(ep, t))).collect())
             .collect()
     };
-    if baseline != Baseline::None {
+    // `Critic`: the weights returned are the critic's targets y_t; the trainer subtracts
+    // V_φ(s_t) itself (it needs the states, which this function does not see).
+    let batch = match baseline {
+        Baseline::None | Baseline::Critic => false,
+        Baseline::BatchMean | Baseline::Standardize => true,
+    };
+    if batch {
         let n: usize = w.iter().map(|e| e.len()).sum();
         if n > 0 {
             let mean = w.iter().flatten().sum::<f64>() / n as f64;
@@ -174,11 +190,54 @@ pub fn norm_exp(cfg: &RunConfig, beta: f64) -> i32 {
 /// `taken` the optimiser's steps so far ([`crate::optim::ScheduleUnit`]).
 #[inline(always)]
 pub fn schedule_at(cfg: &RunConfig, k: usize, taken: u64) -> (f64, u64) {
+    schedule_at_lr(cfg, cfg.lr, k, taken)
+}
+
+/// [`schedule_at`] for base step size `lr` (the critic's, [`RunConfig::effective_critic_lr`]):
+/// the same schedule, decay and [`ScheduleUnit`] as the policy's, counting the critic
+/// optimiser's own steps under `ScheduleUnit::Step`.
+#[inline(always)]
+pub fn schedule_at_lr(cfg: &RunConfig, lr: f64, k: usize, taken: u64) -> (f64, u64) {
     let i = match cfg.schedule_unit {
         ScheduleUnit::Iteration => k as u64,
         ScheduleUnit::Step => taken,
     };
-    (step_size(cfg.lr, cfg.schedule, cfg.lr_decay, i), i + 1)
+    (step_size(lr, cfg.schedule, cfg.lr_decay, i), i + 1)
+}
+
+/// The critic's part of iteration k of one lane ([`crate::critic`]): `critic_steps`
+/// optimiser steps descending ½·mean_t (V_φ(s_t) − y_t)² on the iteration's sample, each at
+/// the critic's scheduled step size ([`schedule_at_lr`]). Returns whether the loss or a
+/// parameter became non-finite (the run diverged).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn critic_m_step<T: Real>(
+    clay: CriticLayout,
+    cfg: &RunConfig,
+    p: &mut [[T; 1]],
+    opt: &mut Optimizer<T, 1>,
+    obs: &[[T; 4]],
+    targets: &[T],
+    grad: &mut [[T; 1]],
+    k: usize,
+) -> bool {
+    let lr = cfg.effective_critic_lr();
+    for _ in 0..cfg.critic_steps {
+        let loss = critic::loss_grad(clay, p, obs, targets, grad);
+        if !loss.is_finite() {
+            return true;
+        }
+        // Descent as ascent along −∇ℓ (exact: see [`critic::fit`]).
+        for g in grad.iter_mut() {
+            g[0] = -g[0];
+        }
+        let (a, t) = schedule_at_lr(cfg, lr, k, opt.steps_taken());
+        opt.ascend_at(p, grad, a, t);
+        if p.iter().any(|v| !v[0].is_finite()) {
+            return true;
+        }
+    }
+    false
 }
 
 /// The M-step direction's sign: sign(β), and +1 for REINFORCE (β = 0).
@@ -628,6 +687,9 @@ struct LaneAgent {
     norm_exp: i32,
     params: Vec<[f32; 1]>,
     opt: Optimizer<f32, 1>,
+    /// The critic φ and its optimiser (`baseline: critic`; empty otherwise).
+    critic: Vec<[f32; 1]>,
+    critic_opt: Optimizer<f32, 1>,
     lengths: Vec<u32>,
     env_steps: u64,
     /// Training episodes finished (= index of the episode the lane is running).
@@ -659,10 +721,12 @@ impl LaneAgent {
 /// episode ends it is stored in the lane's iteration buffer; when that makes N episodes,
 /// lane l does its iteration at once, top to bottom:
 /// 1. E-step weights over its N episodes ([`step_weights`]: batch baselines see all N);
+///    with the critic: V_{φ^k}(s_t) subtracted, then `critic_steps` critic steps on
+///    (s_t, y_t) ([`critic_m_step`]);
 /// 2. M-step: K gradient and optimiser steps on that fixed sample ([`lane_m_step`]),
 ///    accumulating the gradient in episode order, step order within an episode;
 /// 3. its next episode (θ^{k+1}), or, if the agent is done or diverged, the next agent
-///    from the queue (fresh parameters, fresh optimiser, its own streams).
+///    from the queue (fresh parameters, critic and optimisers, its own streams).
 ///
 /// An agent goes through the same operations whatever its lane and whatever else trains
 /// beside it (its episode e draws from (seed, train, e) with θ^{⌊e/N⌋}), so its outcome is
@@ -676,6 +740,9 @@ fn train_queue_body<const L: usize>(
 ) -> LaneSteps {
     let lay = Layout::new(cfg.hidden as usize);
     let np = lay.n_params();
+    let use_critic = cfg.baseline == Baseline::Critic;
+    let clay = CriticLayout::new(cfg.critic_hidden as usize);
+    let cnp = if use_critic { clay.n_params() } else { 0 };
     let adam = AdamParams {
         beta1: cfg.adam_beta1,
         beta2: cfg.adam_beta2,
@@ -693,6 +760,11 @@ fn train_queue_body<const L: usize>(
     let mut right_buf = vec![false; L * cap];
     let mut d_buf = vec![0.0f32; L * cap];
     let mut w_buf = vec![0.0f32; cap];
+    // Critic scratch: V_φ(s_t), the targets y_t, the critic's gradient.
+    let (ccap, cgrad) = if use_critic { (cap, cnp) } else { (0, 0) };
+    let mut v_buf = vec![0.0f32; ccap];
+    let mut y_buf = vec![0.0f32; ccap];
+    let mut cgrad_buf = vec![[0.0f32; 1]; cgrad];
     let mut fill = [0usize; L];
     let mut pre = vec![[0.0f32; L]; lay.hidden];
     let mut params: Vec<[f32; L]> = vec![[0.0; L]; np];
@@ -735,6 +807,12 @@ fn train_queue_body<const L: usize>(
                 norm_exp: norm_exp(cfg, agent.beta),
                 params: init.iter().map(|&v| [<f32 as Real>::from_f64(v)]).collect(),
                 opt: Optimizer::new(cfg.optimizer, adam, np),
+                critic: if use_critic {
+                    critic::to_lane(&critic::critic_init(cfg, agent.seed))
+                } else {
+                    Vec::new()
+                },
+                critic_opt: Optimizer::new(cfg.optimizer, adam, cnp),
                 lengths: Vec::with_capacity(cfg.train_episodes as usize),
                 env_steps: 0,
                 episode: 0,
@@ -791,13 +869,41 @@ fn train_queue_body<const L: usize>(
                     Reduce::Sum => 1.0,
                     Reduce::Mean => 1.0 / steps.max(1) as f64,
                 };
-                for (wt, &v) in w_buf.iter_mut().zip(w.iter().flatten()) {
-                    *wt = (v * red) as f32;
-                }
-                let finite = w.iter().flatten().all(|v| v.is_finite());
                 let base = l * cap;
+                let mut critic_diverged = false;
+                if use_critic {
+                    // Subtract-then-fit: the baseline is V_{φ^k}, fitted on earlier
+                    // iterations only; then φ^k → φ^{k+1} on this sample's targets y_t.
+                    let obs = &obs_buf[base..base + steps];
+                    critic::values(clay, &la.critic, obs, &mut v_buf[..steps]);
+                    for ((wt, yt), (&y, &v)) in w_buf
+                        .iter_mut()
+                        .zip(y_buf.iter_mut())
+                        .zip(w.iter().flatten().zip(&v_buf[..steps]))
+                    {
+                        *yt = y as f32;
+                        *wt = ((y - v as f64) * red) as f32;
+                    }
+                    critic_diverged = critic_m_step(
+                        clay,
+                        cfg,
+                        &mut la.critic,
+                        &mut la.critic_opt,
+                        obs,
+                        &y_buf[..steps],
+                        &mut cgrad_buf,
+                        k,
+                    );
+                } else {
+                    for (wt, &v) in w_buf.iter_mut().zip(w.iter().flatten()) {
+                        *wt = (v * red) as f32;
+                    }
+                }
+                let finite = w.iter().flatten().all(|v| v.is_finite())
+                    && (!use_critic || w_buf[..steps].iter().all(|v| v.is_finite()));
                 fill[l] = 0;
                 let diverged = !finite
+                    || critic_diverged
                     || lane_m_step(
                         lay,
                         cfg,

@@ -14,7 +14,9 @@
 //! - `init_params`: PyTorch `nn.Linear` bounds, the documented draw order, determinism in
 //!   the seed, and a stream of its own (not the policy's);
 //! - grid keys `critic_hidden`, `critic_lr`, `critic_steps`: defaults, bad values refused
-//!   with the key named; `baseline: critic` refused until the trainer uses it.
+//!   with the key named; a `baseline: critic` grid runs through the binary;
+//! - the trainer with `baseline: critic`: a queue of critic agents gives each agent its
+//!   outcome alone, and every ISA path gives the same bits.
 //!
 //! Why: the critic's gradient is what `critic_steps` descends; a wrong component would
 //! fit some other function and still look like "a baseline".
@@ -22,11 +24,14 @@
 // Index loops over parallel arrays (steps, units, parameters) read better here.
 #![allow(clippy::needless_range_loop)]
 
-use rsem::config::RunConfig;
+mod common;
+
+use rsem::config::{Baseline, RunConfig, Status};
 use rsem::critic::{
     critic_init, fit, fit_on, init_params, loss_grad, loss_grad_fixed, loss_grad_generic, n_params,
     to_lane, values, values_fixed, values_generic, CriticLayout,
 };
+use rsem::em::{train_pack, train_pack_on, Agent, TrainOutcome, LANES};
 use rsem::grid::Grid;
 use rsem::optim::{AdamParams, Optimizer, OptimizerKind};
 use rsem::rng::{stream, uniform_f64, Purpose, Stream};
@@ -518,15 +523,142 @@ fn critic_keys_have_documented_defaults_and_refuse_bad_values() {
     }
 }
 
+/// `baseline: critic` is accepted and trains through the binary (it was refused while the
+/// kernels existed without the trainer using them).
 #[test]
-fn baseline_critic_is_refused_until_the_trainer_uses_it() {
-    let e = grid_err("config: { baseline: critic }");
-    assert!(
-        e.contains("baseline") && e.contains("not yet wired into the trainer"),
-        "{e}"
+fn critic_grid_runs_through_the_binary() {
+    let t = tempfile::tempdir().unwrap();
+    let g = common::grid_file(
+        t.path(),
+        "c.yaml",
+        "name: c\nconfig:\n  train_episodes: 24\n  baseline: critic\n  critic_hidden: 5\n\
+         grid:\n  beta: [-0.01, 0.0, 0.01]\n  episodes_per_iter: [1, 4]\n  seeds: 2\n\
+         test:\n  episodes: 5\n",
     );
-    let e = grid_err("grid: { baseline: [none, critic] }");
-    assert!(e.contains("not yet wired into the trainer"), "{e}");
+    let d = t.path().join("out").display().to_string();
+    let out = common::rsem(&["run", &g, "--out", &d, "--quiet", "--threads", "1"]);
+    assert!(
+        out.status.success(),
+        "rsem failed: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(t.path().join("out").join("runs.parquet").exists());
+}
+
+fn critic_cfg(n: u32, h_c: u32) -> RunConfig {
+    RunConfig {
+        train_episodes: 24,
+        episodes_per_iter: n,
+        baseline: Baseline::Critic,
+        critic_hidden: h_c,
+        ..RunConfig::default()
+    }
+}
+
+fn trainer_agents(n: usize) -> Vec<Agent> {
+    (0..n as u64)
+        .map(|i| Agent {
+            seed: 100 + i / 3,
+            beta: [-0.01, 0.0, 0.02][(i % 3) as usize],
+        })
+        .collect()
+}
+
+fn outcome_bits(o: &TrainOutcome) -> (Vec<u32>, Vec<u64>, String, u64) {
+    (
+        o.lengths.clone(),
+        o.params.iter().map(|p| p.to_bits()).collect(),
+        format!("{:?}", o.status),
+        o.env_steps,
+    )
+}
+
+/// The critic is per lane and reset when a lane loads its next agent: every agent of a
+/// queue of critic agents has the outcome it has trained alone (L = 1), in any order and
+/// pack width, for N = 1 and 4 and for the fixed-width (H_c = 16) and generic (5) kernels.
+/// Also checks that the critic is in use: the outcomes differ from `baseline: none`.
+#[test]
+fn critic_queue_equals_each_agent_trained_alone() {
+    for n in [1, 4] {
+        for h_c in [16, 5] {
+            let cfg = critic_cfg(n, h_c);
+            let queue = trainer_agents(11);
+            let alone: Vec<TrainOutcome> = queue
+                .iter()
+                .map(|a| train_pack::<1>(&cfg, std::slice::from_ref(a)).remove(0))
+                .collect();
+            let none = train_pack::<LANES>(
+                &RunConfig {
+                    baseline: Baseline::None,
+                    ..cfg.clone()
+                },
+                &queue,
+            );
+            assert!(
+                alone.iter().zip(&none).any(|(a, b)| a.lengths != b.lengths),
+                "critic changes nothing (N = {n}, H_c = {h_c})"
+            );
+            assert!(alone.iter().all(|o| o.status == Status::Ok));
+            let check_queue = |outs: Vec<TrainOutcome>, order: &[usize]| {
+                assert_eq!(outs.len(), order.len());
+                for (o, &i) in outs.iter().zip(order) {
+                    assert_eq!(
+                        outcome_bits(o),
+                        outcome_bits(&alone[i]),
+                        "agent {i}, N = {n}, H_c = {h_c}"
+                    );
+                }
+            };
+            let order: Vec<usize> = (0..queue.len()).collect();
+            check_queue(train_pack::<4>(&cfg, &queue), &order);
+            check_queue(train_pack::<LANES>(&cfg, &queue), &order);
+            let order: Vec<usize> = vec![10, 5, 0, 7, 7, 1, 9, 2, 3];
+            let sub: Vec<Agent> = order.iter().map(|&i| queue[i]).collect();
+            check_queue(train_pack::<4>(&cfg, &sub), &order);
+            check_queue(train_pack::<2>(&cfg, &sub), &order);
+        }
+    }
+}
+
+/// The trainer with the critic gives the same bits on every instruction-set path of this
+/// CPU (portable, AVX2, AVX-512), full and partial packs, N = 1 and 4, H_c = 16 and 5,
+/// SGD and Adam, and `critic_steps` > 1 with a separate `critic_lr`.
+#[test]
+fn critic_trainer_same_bits_on_every_isa_path() {
+    let paths: Vec<Isa> = Isa::ALL.into_iter().filter(|i| i.available()).collect();
+    let agents = trainer_agents(16);
+    let mut cfgs = Vec::new();
+    for n in [1, 4] {
+        for h_c in [16, 5] {
+            cfgs.push(critic_cfg(n, h_c));
+        }
+    }
+    cfgs.push(RunConfig {
+        critic_steps: 3,
+        critic_lr: Some(0.003),
+        m_steps: 2,
+        ..critic_cfg(2, 16)
+    });
+    cfgs.push(RunConfig {
+        optimizer: OptimizerKind::Sgd,
+        lr: 1e-4,
+        ..critic_cfg(1, 16)
+    });
+    for cfg in &cfgs {
+        let want16 = train_pack_on::<16>(Isa::Portable, cfg, &agents);
+        let want4 = train_pack_on::<4>(Isa::Portable, cfg, &agents[..3]);
+        for &isa in &paths {
+            let got = train_pack_on::<16>(isa, cfg, &agents);
+            for (a, b) in got.iter().zip(&want16) {
+                assert_eq!(outcome_bits(a), outcome_bits(b), "{isa:?} {cfg:?}");
+            }
+            let got = train_pack_on::<4>(isa, cfg, &agents[..3]);
+            for (a, b) in got.iter().zip(&want4) {
+                assert_eq!(outcome_bits(a), outcome_bits(b), "{isa:?} {cfg:?}");
+            }
+        }
+    }
 }
 
 #[test]
