@@ -1,4 +1,4 @@
-//! Command-line interface: `rsem run | grid | status | report | diff`.
+//! Command-line interface: `rsem run | grid | solve | status | report | diff`.
 //!
 //! Exit status: 0 done, 1 failure while running (I/O, a full disk, a dataset replaced by
 //! another process, a part that fails its checksum in `report`/`diff`…), 2 bad input or a
@@ -10,8 +10,12 @@
 //! Everything printed on stdout goes through [`say`]: a closed stdout (`| head -1`,
 //! `> /dev/full`) ends the output quietly instead of panicking.
 
+use crate::env::EnvKind;
 use crate::grid::{parse_shard, Grid, GridError};
 use crate::report::{run_report, ReportOptions};
+use crate::risky_chain::Chain;
+use crate::solve::{policy_string, solve, switch_points};
+use crate::store::exact::{write_exact, Solved};
 use crate::store::{read_grid_yaml, read_manifest, verify_parts, Completeness, Refused};
 use crate::sweep::{run_sweep, Progress, SweepOptions};
 use clap::{Parser, Subcommand};
@@ -62,6 +66,18 @@ pub enum Cmd {
         /// No progress output.
         #[arg(long)]
         quiet: bool,
+    },
+    /// The exact risk-sensitive optimum (backward induction) of every β of an
+    /// `env: risky_chain` grid: a table on stdout, DIR/exact.parquet and
+    /// DIR/exact_returns.parquet.
+    #[command(
+        after_help = "Example:\n  rsem solve experiments/risky-chain.yaml --out results/risky-chain"
+    )]
+    Solve {
+        grid: PathBuf,
+        /// Output directory [default: out/GRID_NAME].
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Validate a grid and print its runs and axes; runs nothing.
     #[command(after_help = "Example:\n  rsem grid experiments/paper.yaml")]
@@ -179,6 +195,12 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             quiet,
         } => {
             let grid = load_grid(grid.as_deref()).map_err(bad_input)?;
+            if grid.runs().any(|r| r.config.env == EnvKind::RiskyChain) {
+                return Err(bad_input(format!(
+                    "grid `{}`: env: risky_chain training is not implemented yet (rsem solve works)",
+                    grid.name
+                )));
+            }
             let shard = shard
                 .as_deref()
                 .map(parse_shard)
@@ -260,6 +282,11 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             );
             Ok(0)
         }
+        Cmd::Solve { grid, out } => {
+            let grid = Grid::load(&grid).map_err(bad_input)?;
+            let out = out.unwrap_or_else(|| PathBuf::from("out").join(&grid.name));
+            solve_grid(&grid, &out)
+        }
         Cmd::Status { dir, grid } => status(&dir, grid.as_deref()),
         Cmd::Diff { dir_a, dir_b, max } => {
             let d = crate::store::diff::diff(&dir_a, &dir_b, max).map_err(failure)?;
@@ -312,6 +339,120 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             };
             run_report(&opts).map_err(failure)?;
             Ok(0)
+        }
+    }
+}
+
+/// Tail level of the 0.05-quantile `rsem solve` reports.
+pub const SOLVE_SIGMA: f64 = 0.05;
+
+/// Largest chain whose switch points between the grid's smallest and largest β are searched
+/// (a scan of 400 solves plus bisections, each O(n²)).
+const SWITCH_SEARCH_MAX_N: u32 = 200;
+
+/// `rsem solve`: every distinct (chain, max_steps, β) of the grid, solved, printed and
+/// written. Refused (exit 2, before anything is written) unless every run is risky_chain.
+fn solve_grid(grid: &Grid, out: &Path) -> Result<i32, Failure> {
+    let mut keys: Vec<(Chain, u32, f64)> = Vec::new();
+    for r in grid.runs() {
+        let c = &r.config;
+        if c.env != EnvKind::RiskyChain {
+            return Err(bad_input(format!(
+                "rsem solve: grid `{}` run {} has env: {}; solve needs env: risky_chain",
+                grid.name,
+                r.run_id,
+                c.env.as_str()
+            )));
+        }
+        let k = (c.chain, c.max_steps, c.beta);
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    keys.sort_by(|a, b| {
+        (a.0.chain_length, a.1)
+            .cmp(&(b.0.chain_length, b.1))
+            .then(a.0.fall_prob.total_cmp(&b.0.fall_prob))
+            .then(a.0.fall_penalty.total_cmp(&b.0.fall_penalty))
+            .then(a.2.total_cmp(&b.2))
+    });
+    let solved: Vec<Solved> = keys
+        .iter()
+        .map(|&(chain, max_steps, beta)| Solved {
+            chain,
+            max_steps,
+            sol: solve(&chain, max_steps, beta, SOLVE_SIGMA),
+        })
+        .collect();
+    print_solved(&solved);
+    write_exact(grid, out, SOLVE_SIGMA, &solved).map_err(failure)?;
+    say!(
+        "wrote {} and {}",
+        out.join("exact.parquet").display(),
+        out.join("exact_returns.parquet").display()
+    );
+    Ok(0)
+}
+
+/// One block per (chain, max_steps): a row per β, then the switch points in the β range.
+fn print_solved(solved: &[Solved]) {
+    let mut i = 0;
+    while i < solved.len() {
+        let (c, ms) = (solved[i].chain, solved[i].max_steps);
+        let group: Vec<&Solved> = solved[i..]
+            .iter()
+            .take_while(|s| s.chain == c && s.max_steps == ms)
+            .collect();
+        i += group.len();
+        say!(
+            "risky_chain chain_length={} fall_prob={} fall_penalty={} max_steps={} \
+             (undiscounted return; policy: W walk / R run at positions 0..{})",
+            c.chain_length,
+            c.fall_prob,
+            c.fall_penalty,
+            ms,
+            c.chain_length - 1
+        );
+        let w = (c.chain_length as usize).max(6);
+        say!(
+            "{:>10}  {:<w$}  {:>10}  {:>10}  {:>10}  {:>8}  stationary",
+            "beta",
+            "policy",
+            "mean",
+            format!("q{SOLVE_SIGMA}"),
+            "CE_beta",
+            "support",
+        );
+        for s in &group {
+            let x = &s.sol;
+            say!(
+                "{:>10}  {:<w$}  {:>10.4}  {:>10.4}  {:>10.4}  {:>8}  {}",
+                format!("{:?}", x.beta),
+                policy_string(&x.run),
+                x.mean,
+                x.quantile,
+                x.ce,
+                x.dist.len(),
+                if x.stationary { "yes" } else { "NO" },
+            );
+        }
+        let (lo, hi) = (group[0].sol.beta, group[group.len() - 1].sol.beta);
+        if group.len() > 1 && c.chain_length <= SWITCH_SEARCH_MAX_N {
+            let sw = switch_points(&c, ms, lo, hi, 400);
+            say!(
+                "switch points of the optimal policy in [{lo}, {hi}]: {}",
+                sw.len()
+            );
+            for p in sw {
+                let changed: Vec<String> = (0..p.before.len())
+                    .filter(|&k| p.before[k] != p.after[k])
+                    .map(|k| {
+                        let a = |r: bool| if r { "run" } else { "walk" };
+                        format!("position {k}: {} -> {}", a(p.before[k]), a(p.after[k]))
+                    })
+                    .collect();
+                say!("  beta = {:+.6}  {}", p.beta, changed.join(", "));
+            }
         }
     }
 }

@@ -29,6 +29,7 @@
 //! quarantines them and re-runs their runs), so a flipped bit cannot pass unnoticed.
 
 pub mod diff;
+pub mod exact;
 pub mod schema;
 
 use crate::grid::Grid;
