@@ -1,6 +1,8 @@
 //! The environment interface and risky_chain's SoA lanes: cart-pole behind the interface is
 //! the old `Batch` to the bit; the chain's dynamics, features, lane independence and f32/f64
 //! agreement; the generalised reward-to-go.
+// Lane loops index several SoA arrays by the same lane number.
+#![allow(clippy::needless_range_loop)]
 
 use rsem::cartpole::{reset_state, Batch, LanePhysics, Physics};
 use rsem::em::reward_to_go;
@@ -205,7 +207,7 @@ fn f32_and_f64_lanes_take_the_same_path() {
 #[test]
 fn a_lanes_trajectory_does_not_depend_on_the_other_lanes() {
     let c = Chain::default();
-    let rule = |l: usize, p: usize, _x: f64| (p + l) % 3 != 0;
+    let rule = |l: usize, p: usize, _x: f64| !(p + l).is_multiple_of(3);
     let base = episodes::<f32>(&c, [9; L], std::array::from_fn(|l| l as u64), rule, 200);
     // Lane 5 alone matters: change every other lane's seed, index and (via the rule's lane
     // argument) nothing of lane 5's actions.

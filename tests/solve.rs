@@ -1,5 +1,7 @@
 //! The exact solver of risky_chain: a 2-position instance by hand, the β → 0 limit, and its
 //! return distribution against Monte-Carlo episodes of the SoA environment.
+// Lane loops index several SoA arrays by the same lane number.
+#![allow(clippy::needless_range_loop)]
 
 use rsem::env::Env;
 use rsem::real::Real;
@@ -18,7 +20,7 @@ fn two_position_chain_solved_by_hand() {
     };
     let ce = |b: f64| {
         if b == 0.0 {
-            0.75 * -1.0 + 0.25 * -3.0 // −1.5
+            -0.75 + 0.25 * -3.0 // −1.5
         } else {
             (0.75 * (-b).exp() + 0.25 * (-3.0 * b).exp()).ln() / b
         }
@@ -50,7 +52,7 @@ fn two_position_chain_solved_by_hand() {
     // Truncation: with max_steps = 1 from position 0, walking ends at −1 (truncated) and
     // running at −1 or −3; risk-neutral walks (−1 > −1.5).
     let s = solve(&c, 1, 0.0, 0.05);
-    assert_eq!(s.run[0], false);
+    assert!(!s.run[0]);
     assert_eq!(s.dist, vec![(-1.0, 1.0)]);
 }
 
@@ -117,8 +119,8 @@ fn monte_carlo(c: &Chain, run: &[bool], episodes: usize) -> Vec<f64> {
     for batch in 0..episodes / L {
         let mut env = <RiskyChain<f32, L> as Env<f32, L>>::new(c);
         let mut rngs: [Stream; L] = std::array::from_fn(|_| stream(7, Purpose::Train, 0));
-        for l in 0..L {
-            env.reset_lane(l, &mut rngs[l], 7, (batch * L + l) as u64);
+        for (l, rng) in rngs.iter_mut().enumerate() {
+            env.reset_lane(l, rng, 7, (batch * L + l) as u64);
         }
         let mut ret = [0.0f64; L];
         while env.any_alive() {
