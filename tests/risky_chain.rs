@@ -1,6 +1,8 @@
 //! The environment interface and risky_chain's SoA lanes: cart-pole behind the interface is
 //! the old `Batch` to the bit; the chain's dynamics, features, lane independence and f32/f64
 //! agreement; the generalised reward-to-go.
+// Lane loops index several SoA arrays by the same lane number.
+#![allow(clippy::needless_range_loop)]
 
 // Lane loops index several per-lane arrays at once, as the kernels in src/ do.
 #![allow(clippy::needless_range_loop)]

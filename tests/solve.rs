@@ -1,5 +1,7 @@
 //! The exact solver of risky_chain: a 2-position instance by hand, the β → 0 limit, and its
 //! return distribution against Monte-Carlo episodes of the SoA environment.
+// Lane loops index several SoA arrays by the same lane number.
+#![allow(clippy::needless_range_loop)]
 
 use rsem::env::Env;
 use rsem::real::Real;
@@ -18,7 +20,7 @@ fn two_position_chain_solved_by_hand() {
     };
     let ce = |b: f64| {
         if b == 0.0 {
-            -0.75 + 0.25 * -3.0 // 0.75·(−1) + 0.25·(−3) = −1.5
+            -0.75 + 0.25 * -3.0 // −1.5
         } else {
             (0.75 * (-b).exp() + 0.25 * (-3.0 * b).exp()).ln() / b
         }
