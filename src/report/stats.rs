@@ -203,6 +203,82 @@ pub fn fraction_below(xs: &[f64], threshold: f64) -> f64 {
     count_below(xs, threshold) as f64 / xs.len() as f64
 }
 
+/// Certainty equivalent `CE_β = (1/β)·log mean e^{βx}` of a sample (the
+/// exponential-utility criterion that risk-sensitive REINFORCE optimises,
+/// the paper's eq. 3 with the expectation replaced by the sample mean);
+/// the mean for `β = 0` (its limit).
+///
+/// Computed in log space, so it is finite for any `|β|·x` that f64 holds
+/// (no overflow of `e^{βx}` at `β = 1`, `x = 1000`): with `m = max βx_i`,
+/// `log mean e^{βx} = m + log1p(mean(expm1(βx_i − m)))`. The `expm1` /
+/// `log1p` pair keeps full relative precision as `β → 0`, where
+/// `e^{βx_i − m}` are all close to 1 and a plain `ln(mean(exp))` would
+/// cancel. Lies in `[min x, max x]` (Jensen); β < 0 weights the low
+/// returns (risk-averse, `CE ≤ mean`), β > 0 the high ones.
+///
+/// `NaN` for empty input, a NaN value or a non-finite β.
+pub fn certainty_equivalent(xs: &[f64], beta: f64) -> f64 {
+    if xs.is_empty() || has_nan(xs) || !beta.is_finite() {
+        return f64::NAN;
+    }
+    if beta == 0.0 {
+        return mean(xs);
+    }
+    let m = xs
+        .iter()
+        .map(|&x| beta * x)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let s = xs.iter().map(|&x| (beta * x - m).exp_m1()).sum::<f64>() / xs.len() as f64;
+    let ce = (m + s.ln_1p()) / beta;
+    // Rounding can push the result a few ulps outside the sample's range.
+    let (lo, hi) = xs
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    ce.clamp(lo, hi)
+}
+
+/// Unbiased sample variance `Σ(x − x̄)²/(n − 1)` (numpy `var(ddof=1)`),
+/// two-pass. `NaN` for fewer than two values or a NaN value.
+pub fn variance(xs: &[f64]) -> f64 {
+    if xs.len() < 2 {
+        return f64::NAN;
+    }
+    let m = mean(xs);
+    xs.iter().map(|&x| (x - m) * (x - m)).sum::<f64>() / (xs.len() - 1) as f64
+}
+
+/// Holm's step-down adjustment of p-values (family-wise error control):
+/// with the `m` finite p-values sorted, `p̃_(i) = max_{j ≤ i} min(1, (m −
+/// j + 1)·p_(j))` (1-based `i`, `j`). Returned in input order; NaN entries
+/// stay NaN and do not count towards `m`.
+pub fn holm(p: &[f64]) -> Vec<f64> {
+    let mut idx: Vec<usize> = (0..p.len()).filter(|&i| !p[i].is_nan()).collect();
+    idx.sort_by(|&a, &b| p[a].total_cmp(&p[b]).then(a.cmp(&b)));
+    let m = idx.len();
+    let mut out = vec![f64::NAN; p.len()];
+    let mut running = 0.0f64;
+    for (j, &i) in idx.iter().enumerate() {
+        running = running.max(((m - j) as f64 * p[i]).min(1.0));
+        out[i] = running;
+    }
+    out
+}
+
+/// Two-sided bootstrap p-value of "the mean is 0" from a bootstrap
+/// distribution of the mean: `2·min(P(Δ* ≤ 0), P(Δ* ≥ 0))`, capped at 1.
+/// NaN for an empty distribution or one with a NaN.
+pub fn bootstrap_p_value(dist: &[f64]) -> f64 {
+    if dist.is_empty() || has_nan(dist) {
+        return f64::NAN;
+    }
+    let n = dist.len() as f64;
+    let le = dist.iter().filter(|&&d| d <= 0.0).count() as f64 / n;
+    let ge = dist.iter().filter(|&&d| d >= 0.0).count() as f64 / n;
+    (2.0 * le.min(ge)).min(1.0)
+}
+
 /// Quantile with numpy's default (`method="linear"`) interpolation:
 /// with sorted values `x_0 ≤ … ≤ x_{n−1}` and `h = (n−1)·q`, returns
 /// `x_⌊h⌋ + (h − ⌊h⌋)(x_{⌊h⌋+1} − x_⌊h⌋)`. Used for bootstrap percentiles
@@ -371,6 +447,18 @@ pub fn paired_diff_ci(a: &[f64], b: &[f64], reps: usize, level: f64, seed: u64) 
     assert_eq!(a.len(), b.len(), "paired samples must have equal length");
     let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
     bootstrap_ci(&d, mean, reps, level, seed)
+}
+
+/// [`paired_diff_ci`] and the two-sided bootstrap p-value
+/// ([`bootstrap_p_value`]) of `mean(a − b) = 0`, from the same replicates
+/// (same `seed`, so the interval is identical to [`paired_diff_ci`]'s).
+///
+/// # Panics
+/// As [`paired_diff_ci`].
+pub fn paired_diff_ci_p(a: &[f64], b: &[f64], reps: usize, level: f64, seed: u64) -> (Ci, f64) {
+    let ci = paired_diff_ci(a, b, reps, level, seed);
+    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+    (ci, bootstrap_p_value(&bootstrap_distribution(&d, mean, reps, seed)))
 }
 
 /// Per-pair improvement score: 1 if `a > b`, ½ if `a == b`, 0 if `a < b`,
@@ -698,6 +786,122 @@ mod tests {
         );
     }
 
+
+    #[test]
+    fn certainty_equivalent_hand_computed() {
+        // β = 0 → mean.
+        assert_eq!(certainty_equivalent(&[1.0, 2.0, 6.0], 0.0), 3.0);
+        // β = ln 2, x = {0, 1}: (1/ln2)·ln((1 + 2)/2) = log2(1.5).
+        let b = std::f64::consts::LN_2;
+        let ce = certainty_equivalent(&[0.0, 1.0], b);
+        assert!((ce - 1.5f64.log2()).abs() < 1e-15, "{ce}");
+        // β = −ln 2, x = {0, 1}: −log2((1 + ½)/2) = −log2(0.75) = 0.4150…
+        let ce = certainty_equivalent(&[0.0, 1.0], -b);
+        assert!((ce + 0.75f64.log2()).abs() < 1e-15, "{ce}");
+        // A constant sample is its own CE at every β.
+        for beta in [-3.0, -0.01, 0.01, 2.0] {
+            assert_eq!(certainty_equivalent(&[7.0; 5], beta), 7.0);
+        }
+        // Risk-averse ≤ mean ≤ risk-seeking; monotone in β.
+        let xs = [10.0, 200.0, 150.0, 30.0];
+        let m = mean(&xs);
+        let lo = certainty_equivalent(&xs, -0.05);
+        let hi = certainty_equivalent(&xs, 0.05);
+        assert!(lo < certainty_equivalent(&xs, -0.01) && certainty_equivalent(&xs, -0.01) < m);
+        assert!(m < certainty_equivalent(&xs, 0.01) && certainty_equivalent(&xs, 0.01) < hi);
+        assert!(certainty_equivalent(&[], 0.1).is_nan());
+        assert!(certainty_equivalent(&[1.0, f64::NAN], 0.1).is_nan());
+        assert!(certainty_equivalent(&[1.0], f64::INFINITY).is_nan());
+    }
+
+    #[test]
+    fn certainty_equivalent_small_beta_limit() {
+        // CE_β = mean + β·var_pop/2 + O(β²) as β → 0; at |β| = 1e-12 the
+        // result must equal the mean to ~1e-12 relative, not lose digits.
+        let xs: Vec<f64> = (1..=200).map(|i| f64::from(i * 37 % 200 + 1)).collect();
+        let m = mean(&xs);
+        for beta in [1e-12, -1e-12, 1e-300, -1e-300] {
+            let ce = certainty_equivalent(&xs, beta);
+            assert!((ce - m).abs() <= 1e-9 * m, "β={beta}: {ce} vs {m}");
+        }
+        let var_pop = xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / xs.len() as f64;
+        let beta = 1e-6;
+        let ce = certainty_equivalent(&xs, beta);
+        let approx = m + beta * var_pop / 2.0;
+        assert!((ce - approx).abs() < 1e-6, "{ce} vs {approx}");
+    }
+
+    #[test]
+    fn certainty_equivalent_large_beta_is_stable() {
+        // e^{βx} overflows f64 at βx > 709; log space does not.
+        let xs = [1000.0, 999.0, 10.0];
+        let ce = certainty_equivalent(&xs, 1.0);
+        // log((e^1000 + e^999 + e^10)/3) = 1000 + log((1 + e^-1 + e^-990)/3).
+        let want = 1000.0 + ((1.0 + (-1.0f64).exp()) / 3.0).ln();
+        assert!((ce - want).abs() < 1e-12, "{ce} vs {want}");
+        // Very risk-averse: → the minimum.
+        let ce = certainty_equivalent(&xs, -50.0);
+        let want = 10.0 + (3.0f64).ln() / 50.0;
+        assert!((ce - want).abs() < 1e-12, "{ce} vs {want}");
+        let ce = certainty_equivalent(&xs, -1e6);
+        assert!(ce.is_finite() && (ce - 10.0).abs() < 1e-5, "{ce}");
+        // Negative and non-integer returns.
+        let ys = [-5.5, -1.25, 3.75];
+        let ce = certainty_equivalent(&ys, 0.3);
+        let want = (ys.iter().map(|y| (0.3 * y).exp()).sum::<f64>() / 3.0).ln() / 0.3;
+        assert!((ce - want).abs() < 1e-12, "{ce} vs {want}");
+    }
+
+    #[test]
+    fn variance_matches_numpy_ddof1() {
+        // numpy.var([1, 2, 3, 4], ddof=1) = 1.6666…
+        assert!((variance(&[1.0, 2.0, 3.0, 4.0]) - 5.0 / 3.0).abs() < 1e-15);
+        assert_eq!(variance(&[7.0; 9]), 0.0);
+        // Large offset: two-pass keeps it exact.
+        assert_eq!(variance(&[1e9 + 1.0, 1e9 + 3.0]), 2.0);
+        assert!(variance(&[1.0]).is_nan());
+        assert!(variance(&[]).is_nan());
+        assert!(variance(&[1.0, f64::NAN]).is_nan());
+    }
+
+    #[test]
+    fn holm_textbook_example() {
+        // Holm (1979)-style example, as in Wikipedia "Holm–Bonferroni
+        // method": p = 0.01, 0.04, 0.03, 0.005 (m = 4) → sorted 0.005,
+        // 0.01, 0.03, 0.04 → 4·0.005 = 0.02, 3·0.01 = 0.03, 2·0.03 = 0.06,
+        // max(0.06, 1·0.04) = 0.06. R: p.adjust(c(.01,.04,.03,.005), "holm")
+        // = 0.03 0.06 0.06 0.02.
+        let adj = holm(&[0.01, 0.04, 0.03, 0.005]);
+        let want = [0.03, 0.06, 0.06, 0.02];
+        for (a, w) in adj.iter().zip(want) {
+            assert!((a - w).abs() < 1e-15, "{adj:?}");
+        }
+        // Capped at 1; NaN ignored and kept.
+        let adj = holm(&[0.5, f64::NAN, 0.6]);
+        assert_eq!(adj[0], 1.0);
+        assert!(adj[1].is_nan());
+        assert_eq!(adj[2], 1.0);
+        assert!(holm(&[]).is_empty());
+        assert_eq!(holm(&[0.2]), vec![0.2]);
+    }
+
+    #[test]
+    fn bootstrap_p_values() {
+        assert_eq!(bootstrap_p_value(&[1.0, 2.0, 3.0, 4.0]), 0.0);
+        assert_eq!(bootstrap_p_value(&[-1.0, 2.0, 3.0, 4.0]), 0.5);
+        assert_eq!(bootstrap_p_value(&[0.0, 0.0]), 1.0);
+        assert!(bootstrap_p_value(&[]).is_nan());
+        // Same replicates as paired_diff_ci.
+        let a: Vec<f64> = (0..30).map(|i| f64::from(i % 7)).collect();
+        let b: Vec<f64> = (0..30).map(|i| f64::from(i % 5)).collect();
+        let (ci, p) = paired_diff_ci_p(&a, &b, 500, 0.95, 3);
+        assert_eq!(ci, paired_diff_ci(&a, &b, 500, 0.95, 3));
+        assert!((0.0..=1.0).contains(&p));
+        // A CI that excludes 0 at 95% has p ≤ 0.05 (same replicates).
+        let c: Vec<f64> = a.iter().map(|x| x + 3.0 + 0.1 * x).collect();
+        let (ci, p) = paired_diff_ci_p(&c, &a, 500, 0.95, 3);
+        assert!(ci.lo > 0.0 && p <= 0.05, "{ci:?} {p}");
+    }
     proptest! {
         #[test]
         fn prop_sigma_quantile_definition(
