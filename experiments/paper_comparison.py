@@ -65,8 +65,18 @@ def main(d):
             if beta == 0.0:
                 pf = "ref"
             else:
-                r = ref["below"].to_numpy()
-                score = (below < r) + 0.5 * (below == r)
+                # Pair by seed explicitly: join on seed, never by row position.
+                seeds, ref_seeds = set(g["seed"].to_list()), set(ref["seed"].to_list())
+                assert seeds == ref_seeds, (
+                    f"baseline {b}, beta {beta}: seed sets differ from beta = 0 "
+                    f"(only here: {sorted(seeds - ref_seeds)[:5]}, "
+                    f"only at beta = 0: {sorted(ref_seeds - seeds)[:5]})")
+                pairs = g.select("seed", "below").join(
+                    ref.select("seed", pl.col("below").alias("below_ref")), on="seed",
+                    how="inner").sort("seed")
+                assert pairs.height == len(seeds)
+                a, r = pairs["below"].to_numpy(), pairs["below_ref"].to_numpy()
+                score = (a < r) + 0.5 * (a == r)
                 pf = fmt(ci(score), 2)
             out.append(f"| {b} | {(f'{beta:+g}' if beta else '0')} | {PAPER[beta]} | {fmt(ci(below))} | {np.median(below):.0f} | "
                        f"{le_paper:.2f} | {fmt(ci(g['last100'].to_numpy()))} | {learned:.2f} | {pf} |")
