@@ -5,7 +5,7 @@
 //! dataset incomplete or inconsistent, 130 stopped by Ctrl-C (finished runs committed).
 
 use crate::grid::{parse_shard, Grid, GridError};
-use crate::report::{run_report, ReportOptions};
+use crate::report::{run_report, Diverged, ReportOptions};
 use crate::store::read_manifest;
 use crate::sweep::{run_sweep, Progress, SweepOptions};
 use clap::{Parser, Subcommand};
@@ -82,7 +82,7 @@ pub enum Cmd {
         #[arg(long, default_value_t = 20)]
         window: usize,
         /// Count test runs with return strictly below this.
-        #[arg(long, default_value_t = 150.0)]
+        #[arg(long, default_value_t = 150.0, allow_hyphen_values = true)]
         threshold: f64,
         /// Group by these axes [default: every axis but seed].
         #[arg(long, num_args = 1..)]
@@ -90,6 +90,25 @@ pub enum Cmd {
         /// Bootstrap resamples.
         #[arg(long, default_value_t = 2000)]
         reps: usize,
+        /// Evaluation β values of the certainty equivalents `ce_{b}` (comma list).
+        #[arg(
+            long,
+            value_delimiter = ',',
+            allow_hyphen_values = true,
+            default_value = "-0.01,0.01"
+        )]
+        ce_beta: Vec<f64>,
+        /// Diverged runs: `worst` scores them as the worst possible return on every test
+        /// episode (kept in every pairing); `drop` leaves them out (counted only).
+        #[arg(long, default_value = "worst", value_parser = ["worst", "drop"])]
+        diverged: String,
+        /// Worst possible return of one episode [default: the environment's; 0 for cart-pole].
+        #[arg(long, allow_hyphen_values = true)]
+        worst_return: Option<f64>,
+        /// Numeric axis of the tail-statistics-vs-axis figure (lines: the other grouping
+        /// axes) [default: beta when it has ≥ 4 values].
+        #[arg(long)]
+        x: Option<String>,
         #[arg(long)]
         quiet: bool,
     },
@@ -223,6 +242,10 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             threshold,
             by,
             reps,
+            ce_beta,
+            diverged,
+            worst_return,
+            x,
             quiet,
         } => {
             if !(0.0..1.0).contains(&sigma) || sigma.is_nan() {
@@ -239,6 +262,14 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
                 by,
                 bootstrap_reps: reps,
                 quiet,
+                ce_betas: ce_beta,
+                diverged: if diverged == "drop" {
+                    Diverged::Drop
+                } else {
+                    Diverged::Worst
+                },
+                worst_return,
+                x_axis: x,
                 ..ReportOptions::default()
             };
             run_report(&opts).map_err(failure)?;

@@ -26,7 +26,7 @@ use arrow_array::{ArrayRef, Float64Array, RecordBatch, UInt64Array};
 use arrow_schema::{DataType, Field, Schema};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
-use rsem::report::{run_report, Paired, ReportOptions, ReportSummary};
+use rsem::report::{run_report, Diverged, Paired, ReportOptions, ReportSummary};
 
 fn manifest() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -66,6 +66,15 @@ fn opts(dir: &Path) -> ReportOptions {
         dir: dir.to_path_buf(),
         quiet: true,
         ..ReportOptions::default()
+    }
+}
+
+/// [`opts`] with `--diverged drop` (diverged runs left out, as the
+/// generator's numpy `expected.json` computes).
+fn drop_opts(dir: &Path) -> ReportOptions {
+    ReportOptions {
+        diverged: Diverged::Drop,
+        ..opts(dir)
     }
 }
 
@@ -299,7 +308,11 @@ fn basic_dataset_matches_golden_files() {
         "threshold: 150",
         "bootstrap: 2000 replicates, seed 0",
         "rsem version: ",
-        "runs: 13 total, 12 used, 1 diverged (skipped)",
+        "runs: 13 total, 12 used, 1 diverged, 0 ok without test returns",
+        "scored as the worst outcome (return 0 on every test episode)",
+        "### ce_-0.01",
+        "### variance",
+        "Multiple comparisons: ",
         "### quantile",
         "### moving_quantile_mean",
         "moving average of 20 episodes",
@@ -320,8 +333,11 @@ fn basic_dataset_matches_golden_files() {
     assert!(jrows[1]["quantile_diff_mean"].is_null());
     assert_eq!(jrows[0]["n_pairs"], 4);
 
-    // Point estimates against numpy.
-    check_expected(&dir, &s, &["beta"]);
+    // Point estimates against numpy (which leaves the diverged run out).
+    let dropped = run_report(&drop_opts(&dir)).unwrap();
+    check_expected(&dir, &dropped, &["beta"]);
+    assert_eq!(dropped.rows[2].n_seeds, 4);
+    assert_eq!(s.rows[2].n_seeds, 5);
 
     // By hand: the β = 0 group's mean σ-quantile over seeds. n = 60 test
     // episodes, σ = 0.05 → floor(3) + 1 = 4th smallest return of each seed.
@@ -372,9 +388,19 @@ fn models_dataset_matches_golden_files() {
         (s.n_runs, s.n_used, s.n_diverged, s.n_missing),
         (18, 17, 1, 0)
     );
-    // 3 β × 2 baselines × 2 models.
+    // 3 β × 2 baselines × 2 models. Under `--diverged worst` (default) the
+    // diverged β=0/none/seed-3 run is a member (worst outcome) and pairs.
     assert_eq!(s.rows.len(), 12);
     for r in &s.rows {
+        assert_eq!(r.n_seeds, 3, "{}", r.label);
+        match &r.paired {
+            Paired::Reference => {}
+            Paired::Diff { n_pairs, .. } => assert_eq!(*n_pairs, 3, "{}", r.label),
+            p => panic!("{}: {p:?}", r.label),
+        }
+    }
+    let d = run_report(&drop_opts(&dir)).unwrap();
+    for r in &d.rows {
         let beta = r.key.axes[0].as_f64().unwrap();
         let baseline = r.key.axes[1].to_string();
         let expect_seeds = if beta == 0.0 && baseline == "none" {
@@ -396,9 +422,13 @@ fn models_dataset_matches_golden_files() {
             (p, _) => panic!("{}: {p:?}", r.label),
         }
     }
+    check_expected(&dir, &d, &["beta", "baseline", "model"]);
+    // Rewrite the default-mode report (the drop run overwrote DIR/report).
+    let s = run_report(&opts(&dir)).unwrap();
 
-    // Faceted figures: per baseline (× model for figures 1-2), plus vs-model.
-    check_figures(&s, 12);
+    // Faceted figures: per baseline (× model for figures 1-2), plus
+    // vs-model, plus the Δ heatmaps (β × test model) per baseline.
+    check_figures(&s, 16);
     let names: Vec<String> = s
         .figures
         .iter()
@@ -412,15 +442,15 @@ fn models_dataset_matches_golden_files() {
         "fig-training_baseline-batch_mean.png",
         "fig-vs-model_baseline-none.png",
         "fig-vs-model_baseline-batch_mean.png",
+        "fig-heatmap-quantile_baseline-none.png",
+        "fig-heatmap-ce_baseline-batch_mean.png",
     ] {
         assert!(names.iter().any(|x| x == n), "{n} not in {names:?}");
     }
-    assert_eq!(names.len(), 12);
+    assert_eq!(names.len(), 16);
     let md = std::fs::read_to_string(&s.report_md).unwrap();
     assert!(md.contains("test models: 0 (length 0.5"));
     assert!(md.contains("pole half-length (model_length)"));
-
-    check_expected(&dir, &s, &["beta", "baseline", "model"]);
 
     // By hand: β = 0.01, baseline none, model 1 (long pole): n = 40, σ = 0.05
     // → floor(2) + 1 = 3rd smallest return of each of the 3 seeds.
@@ -448,7 +478,7 @@ fn models_dataset_matches_golden_files() {
 #[test]
 fn grouping_by_beta_only_pairs_across_other_axes() {
     let (_tmp, dir) = temp_copy("models");
-    let mut o = opts(&dir);
+    let mut o = drop_opts(&dir);
     o.by = vec!["beta".into()];
     let s = run_report(&o).unwrap();
     assert_eq!(s.grouping, vec!["beta".to_string()]);
@@ -743,7 +773,7 @@ fn reads_a_dataset_written_by_the_store() {
         .path();
     std::fs::copy(&part, dir.join("test_returns/zz-orphan.parquet")).unwrap();
 
-    let s = run_report(&opts(&dir)).unwrap();
+    let s = run_report(&drop_opts(&dir)).unwrap();
     assert_eq!(
         (s.n_runs, s.n_used, s.n_diverged, s.n_missing),
         (18, 17, 1, 0)
@@ -783,4 +813,224 @@ fn reads_a_dataset_written_by_the_store() {
         p => panic!("{p:?}"),
     }
     check_figures(&s, 12);
+    // Default `--diverged worst`: the diverged run is a third member with
+    // return 0 on every test episode (cart-pole's worst possible return).
+    let w = run_report(&opts(&dir)).unwrap();
+    let row = w
+        .rows
+        .iter()
+        .find(|r| r.label == "beta=0.01, baseline=batch_mean, model=1")
+        .unwrap();
+    assert_eq!((row.n_seeds, row.n_diverged), (3, 1));
+    assert_eq!(row.stats[0].point, (q[0] + q[1] + 0.0) / 3.0);
+}
+
+/// Width and height from a PNG's IHDR chunk.
+fn png_size(path: &Path) -> (u32, u32) {
+    let b = std::fs::read(path).unwrap();
+    assert!(b.starts_with(b"\x89PNG\r\n\x1a\n"), "{}", path.display());
+    let be = |o: usize| u32::from_be_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]]);
+    (be(16), be(20))
+}
+
+#[test]
+fn diverged_worst_scores_zero_returns_and_keeps_every_pair() {
+    let (_tmp, dir) = temp_copy("basic");
+    let d = run_report(&drop_opts(&dir)).unwrap();
+    let w = run_report(&opts(&dir)).unwrap();
+    assert!(w
+        .table
+        .contains("diverged=worst (return 0 per test episode)"));
+    assert!(d.table.contains("diverged=drop"));
+    // β = 0.01: 4 ok runs + the diverged seed 5 scored as 60 episodes of return 0.
+    let (rd, rw) = (&d.rows[2], &w.rows[2]);
+    assert_eq!((rd.n_seeds, rd.n_diverged), (4, 1));
+    assert_eq!((rw.n_seeds, rw.n_diverged), (5, 1));
+    let idx = |key: &str| {
+        let cols = std::fs::read_to_string(&w.summary_csv).unwrap();
+        let header: Vec<&str> = cols.lines().next().unwrap().split(',').collect();
+        let base: Vec<&str> = header
+            .iter()
+            .filter(|c| c.ends_with("_mean") && !c.ends_with("_diff_mean"))
+            .copied()
+            .collect();
+        base.iter()
+            .position(|c| *c == format!("{key}_mean"))
+            .unwrap()
+    };
+    for (key, worst_value) in [
+        ("quantile", 0.0),
+        ("cvar", 0.0),
+        ("mean", 0.0),
+        ("ce", 0.0),
+        ("count_below", 60.0),
+        ("frac_below", 1.0),
+        ("variance", 0.0),
+    ] {
+        let i = idx(key);
+        let want = (rd.stats[i].point * 4.0 + worst_value) / 5.0;
+        assert!(
+            (rw.stats[i].point - want).abs() < 1e-9,
+            "{key}: {} vs {want}",
+            rw.stats[i].point
+        );
+    }
+    // Seed 5 has no β = 0 run: still 4 pairs; β = 0 and β = −0.01 unchanged.
+    assert!(matches!(rw.paired, Paired::Diff { n_pairs: 4, .. }));
+    assert_eq!(d.rows[1].stats[0].point, w.rows[1].stats[0].point);
+
+    // models: the diverged β=0/none/seed-3 reference run pairs under worst.
+    let (_tmp2, mdir) = temp_copy("models");
+    let w = run_report(&opts(&mdir)).unwrap();
+    let d = run_report(&drop_opts(&mdir)).unwrap();
+    let find = |s: &ReportSummary, l: &str| s.rows.iter().find(|r| r.label == l).cloned().unwrap();
+    let l = "beta=0.01, baseline=none, model=0";
+    let (pw, pd) = (find(&w, l), find(&d, l));
+    match (&pw.paired, &pd.paired) {
+        (
+            Paired::Diff {
+                n_pairs: 3,
+                diff: dw,
+                ..
+            },
+            Paired::Diff { n_pairs: 2, .. },
+        ) => {
+            // Δ against a reference whose seed 3 is 0 everywhere: the pair
+            // (seed 3) contributes the β run's own quantile.
+            let r0 = find(&w, "beta=0, baseline=none, model=0");
+            let r0d = find(&d, "beta=0, baseline=none, model=0");
+            assert!((r0.stats[0].point * 3.0 - r0d.stats[0].point * 2.0).abs() < 1e-9);
+            assert!((dw[0].point - (pw.stats[0].point - r0.stats[0].point)).abs() < 1e-9);
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn worst_return_option_and_non_cartpole_returns() {
+    let (_tmp, dir) = temp_copy("basic");
+    let mut o = opts(&dir);
+    o.worst_return = Some(-500.5);
+    o.threshold = -10.0;
+    o.bootstrap_reps = 200;
+    let s = run_report(&o).unwrap();
+    assert!(s
+        .table
+        .contains("diverged=worst (return -500.5 per test episode)"));
+    assert!(s.table.contains("threshold=-10"));
+    let d = run_report(&ReportOptions {
+        diverged: Diverged::Drop,
+        ..o.clone()
+    })
+    .unwrap();
+    // quantile mean over 5 members = (4·dropped + (−500.5)) / 5; nothing is
+    // below −10 in the ok runs, everything in the diverged one.
+    let want = (d.rows[2].stats[0].point * 4.0 - 500.5) / 5.0;
+    assert!((s.rows[2].stats[0].point - want).abs() < 1e-9);
+    assert_eq!(d.rows[2].stats[5].point, 0.0);
+    assert!((s.rows[2].stats[5].point - 60.0 / 5.0).abs() < 1e-12);
+}
+
+#[test]
+fn holm_column_and_multiple_comparison_note() {
+    let (_tmp, dir) = temp_copy("models");
+    let s = run_report(&opts(&dir)).unwrap();
+    assert!(s.table.contains("| diff_vs_beta0 | p_holm | p_improve |"));
+    let csv = read_csv(&s.summary_csv);
+    // 8 comparisons (2 β≠0 × 2 baselines × 2 models) per statistic; Holm
+    // over them: adjusted ≥ raw, and recomputed by hand equals the column.
+    let mut raw = Vec::new();
+    let mut adj = Vec::new();
+    for r in &csv {
+        if !r["quantile_diff_p"].is_empty() {
+            raw.push(r["quantile_diff_p"].parse::<f64>().unwrap());
+            adj.push(r["quantile_diff_p_holm"].parse::<f64>().unwrap());
+        }
+    }
+    assert_eq!(raw.len(), 8);
+    let m = raw.len();
+    let mut order: Vec<usize> = (0..m).collect();
+    order.sort_by(|&a, &b| raw[a].total_cmp(&raw[b]).then(a.cmp(&b)));
+    let mut run = 0.0f64;
+    for (j, &i) in order.iter().enumerate() {
+        run = run.max(((m - j) as f64 * raw[i]).min(1.0));
+        assert_eq!(adj[i], run);
+        assert!(adj[i] >= raw[i]);
+    }
+    let excl = s
+        .rows
+        .iter()
+        .filter(|r| match &r.paired {
+            Paired::Diff { diff, .. } => diff[0].lo > 0.0 || diff[0].hi < 0.0,
+            _ => false,
+        })
+        .count();
+    let note =
+        format!("Multiple comparisons: {excl} of 8 paired 95% CIs exclude 0 (about 0.4 would");
+    assert!(s.table.contains(&note), "{}", s.table);
+    let md = std::fs::read_to_string(&s.report_md).unwrap();
+    assert!(md.contains(&note));
+}
+
+#[test]
+fn axis_figure_and_heatmaps_are_drawn() {
+    let (_tmp, dir) = temp_copy("models");
+    let mut o = opts(&dir);
+    o.x_axis = Some("beta".into());
+    o.by = vec!["baseline".into()];
+    o.bootstrap_reps = 200;
+    let s = run_report(&o).unwrap();
+    keep(&s, "axis");
+    // --x joins the grouping first.
+    assert_eq!(s.grouping, vec!["beta".to_string(), "baseline".to_string()]);
+    check_figures(&s, 18);
+    let find = |name: &str| {
+        s.figures
+            .iter()
+            .find(|p| p.file_name().unwrap().to_string_lossy() == name)
+            .unwrap_or_else(|| panic!("{name} not in {:?}", s.figures))
+            .clone()
+    };
+    for m in 0..2 {
+        let p = find(&format!("fig-axis_x-beta_model-{m}.png"));
+        assert_eq!(png_size(&p), (1300, 940));
+    }
+    for b in ["none", "batch_mean"] {
+        let p = find(&format!("fig-heatmap-quantile_baseline-{b}.png"));
+        assert_eq!(png_size(&p), (1100, 640));
+        find(&format!("fig-heatmap-ce_baseline-{b}.png"));
+    }
+    let md = std::fs::read_to_string(&s.report_md).unwrap();
+    assert!(md.contains("symmetric-log"), "caption names the scale");
+    // Without --x and with only 3 β values there is no axis figure.
+    let s = run_report(&opts(&dir)).unwrap();
+    assert!(!s
+        .figures
+        .iter()
+        .any(|p| p.to_string_lossy().contains("fig-axis")));
+    // A non-numeric or unknown --x is an error.
+    let mut o = opts(&dir);
+    o.x_axis = Some("baseline".into());
+    assert!(run_report(&o)
+        .unwrap_err()
+        .to_string()
+        .contains("not numeric"));
+    o.x_axis = Some("lr".into());
+    assert!(run_report(&o).unwrap_err().to_string().contains("`lr`"));
+}
+
+#[test]
+fn invalid_ce_beta_is_an_error() {
+    let (_tmp, dir) = temp_copy("basic");
+    let mut o = opts(&dir);
+    o.ce_betas = vec![0.01, 0.01];
+    assert!(run_report(&o)
+        .unwrap_err()
+        .to_string()
+        .contains("--ce-beta"));
+    o.ce_betas = vec![f64::NAN];
+    assert!(run_report(&o)
+        .unwrap_err()
+        .to_string()
+        .contains("--ce-beta"));
 }

@@ -22,7 +22,10 @@
 //! key `rsem.axes` (JSON list of axis names, grid order). Rows may be in any
 //! order and any part file; a run's test returns are ordered by
 //! `test_episode`, its training returns by `episode`. Runs with status
-//! `diverged` are skipped and counted.
+//! `diverged` have no test returns: with `--diverged worst` (default) each
+//! enters its group as the worst possible outcome ([`worst_return`] on
+//! every test episode, under every test model) so paired comparisons keep
+//! every seed; with `--diverged drop` it is only counted (`n_diverged`).
 //!
 //! # What is computed
 //!
@@ -39,7 +42,14 @@
 //! = number / fraction of returns strictly below `--threshold`,
 //! `moving_quantile_mean` = mean of the moving-window σ-quantile curve
 //! ([`stats::moving_quantile`], windows of `--window` consecutive test
-//! episodes).
+//! episodes), `ce` = certainty equivalent (1/β)·log mean e^{βR} at the
+//! run's own β (paper eq. 3 with the sample mean;
+//! [`stats::certainty_equivalent`]), `ce_{b}` = the same at each `--ce-beta`
+//! value b, `variance` (n − 1) and `std`.
+//!
+//! **Multiplicity.** Each paired Δ has a two-sided bootstrap p-value
+//! `2·min(P(Δ* ≤ 0), P(Δ* ≥ 0))` from the same replicates as its CI, Holm-
+//! adjusted over the comparisons of its table ([`stats::holm`]).
 //!
 //! **Per group**: the mean over seeds of each statistic with a 95 %
 //! percentile bootstrap interval (seeds resampled with replacement,
@@ -148,6 +158,100 @@ pub struct ReportOptions {
     pub bootstrap_seed: u64,
     /// Do not print the table to stdout (nor warnings to stderr).
     pub quiet: bool,
+    /// Evaluation β values of the `ce_{b}` statistics (`--ce-beta`).
+    pub ce_betas: Vec<f64>,
+    /// How diverged runs enter the statistics (`--diverged`).
+    pub diverged: Diverged,
+    /// Worst possible return of one test episode (`--worst-return`); `None`
+    /// = the environment's, see [`worst_return`].
+    pub worst_return: Option<f64>,
+    /// Numeric axis of the axis figure (`--x`); `None` = β when the dataset
+    /// has at least [`AUTO_AXIS_MIN`] β values.
+    pub x_axis: Option<String>,
+}
+
+/// How diverged runs enter the statistics.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Diverged {
+    /// Scored as the worst possible outcome: return [`worst_return`] on
+    /// every test episode, under every test model (the default), so paired
+    /// comparisons keep every seed and no survivorship bias arises.
+    Worst,
+    /// Left out of the statistics (only counted per group).
+    Drop,
+}
+
+impl Diverged {
+    pub fn name(self) -> &'static str {
+        match self {
+            Diverged::Worst => "worst",
+            Diverged::Drop => "drop",
+        }
+    }
+}
+
+/// Smallest number of β values for which the β axis figure is drawn
+/// without `--x`.
+pub const AUTO_AXIS_MIN: usize = 4;
+
+/// The environment of a dataset, from `rsem.config` (`base.env` or `env`);
+/// `None` (no such key) means cart-pole, the only environment before the key
+/// existed.
+fn env_name(ds: &load::Dataset) -> Option<String> {
+    let c = ds.config.as_ref()?;
+    c.get("base")
+        .and_then(|b| b.get("env"))
+        .or(c.get("env"))
+        .and_then(|v| v.as_str())
+        .map(str::to_string)
+}
+
+/// Whether the dataset's environment is cart-pole (reward +1 per step, so a
+/// return is an episode length in steps).
+pub fn is_cartpole(ds: &load::Dataset) -> bool {
+    env_name(ds).is_none_or(|e| {
+        let e = e.to_ascii_lowercase().replace(['-', '_'], "");
+        e == "cartpole" || e.starts_with("cartpolev")
+    })
+}
+
+/// Unit of a return in axis labels: `steps` for cart-pole, none otherwise.
+pub fn return_unit(ds: &load::Dataset) -> &'static str {
+    if is_cartpole(ds) {
+        "steps"
+    } else {
+        ""
+    }
+}
+
+/// The worst possible return of one test episode, used to score diverged
+/// runs: `--worst-return` if given; otherwise the environment's minimum
+/// possible return: 0 for cart-pole (+1 per step, so no episode returns
+/// less than 0). Another environment must record its minimum possible
+/// return in the dataset (`min_return` in `rsem.config`, top level or
+/// `base`) or be given `--worst-return`; without either this is an error
+/// under `--diverged worst` rather than a silent guess.
+pub fn worst_return(ds: &load::Dataset, opts: &ReportOptions) -> Result<f64> {
+    if let Some(w) = opts.worst_return {
+        return Ok(w);
+    }
+    let recorded = ds.config.as_ref().and_then(|c| {
+        c.get("min_return")
+            .or(c.get("base").and_then(|b| b.get("min_return")))
+            .and_then(|v| v.as_f64())
+    });
+    if let Some(w) = recorded {
+        return Ok(w);
+    }
+    if is_cartpole(ds) {
+        return Ok(0.0);
+    }
+    bail!(
+        "{}: the worst possible return of environment `{}` is unknown: pass --worst-return \
+         VALUE or --diverged drop",
+        ds.dir.display(),
+        env_name(ds).unwrap_or_default()
+    )
 }
 
 impl Default for ReportOptions {
@@ -161,6 +265,10 @@ impl Default for ReportOptions {
             bootstrap_reps: 2000,
             bootstrap_seed: 0,
             quiet: false,
+            ce_betas: vec![-0.01, 0.01],
+            diverged: Diverged::Worst,
+            worst_return: None,
+            x_axis: None,
         }
     }
 }
@@ -205,11 +313,27 @@ fn validate(opts: &ReportOptions) -> Result<()> {
     if !opts.threshold.is_finite() {
         bail!("--threshold must be finite, got {}", opts.threshold);
     }
+    if let Some(b) = opts.ce_betas.iter().find(|b| !b.is_finite()) {
+        bail!("--ce-beta values must be finite, got {b}");
+    }
+    let mut seen = opts.ce_betas.clone();
+    seen.sort_by(f64::total_cmp);
+    if seen.windows(2).any(|w| w[0] == w[1]) {
+        bail!("--ce-beta lists a value twice");
+    }
+    if let Some(w) = opts.worst_return.filter(|w| !w.is_finite()) {
+        bail!("--worst-return must be finite, got {w}");
+    }
     Ok(())
 }
 
 /// The header lines of the printed table.
-fn header(opts: &ReportOptions, grouping: &table::Grouping, s: &ReportSummary) -> String {
+fn header(
+    opts: &ReportOptions,
+    grouping: &table::Grouping,
+    s: &ReportSummary,
+    worst: Option<f64>,
+) -> String {
     let mut gr = if grouping.axes.is_empty() {
         "none".to_string()
     } else {
@@ -220,7 +344,7 @@ fn header(opts: &ReportOptions, grouping: &table::Grouping, s: &ReportSummary) -
     }
     format!(
         "rsem report\nsigma={} window={} threshold={} bootstrap_reps={} bootstrap_seed={} \
-         level={} grouping={gr}\nruns: total={} used={} diverged={} missing={}\n",
+         level={} grouping={gr}\nruns: total={} used={} diverged={} missing={}\n{}",
         table::fmt_plain(opts.sigma),
         opts.window,
         table::fmt_plain(opts.threshold),
@@ -230,8 +354,22 @@ fn header(opts: &ReportOptions, grouping: &table::Grouping, s: &ReportSummary) -
         s.n_runs,
         s.n_used,
         s.n_diverged,
-        s.n_missing
+        s.n_missing,
+        diverged_line(opts, worst)
     )
+}
+
+/// The header line saying how diverged runs are scored.
+fn diverged_line(opts: &ReportOptions, worst: Option<f64>) -> String {
+    let ce: Vec<String> = opts.ce_betas.iter().map(|b| table::fmt_plain(*b)).collect();
+    let d = match (opts.diverged, worst) {
+        (Diverged::Worst, Some(w)) => {
+            format!("worst (return {} per test episode)", table::fmt_plain(w))
+        }
+        (Diverged::Worst, None) => "worst (no diverged runs)".to_string(),
+        (Diverged::Drop, _) => "drop (left out, counted per group)".to_string(),
+    };
+    format!("diverged={d} ce_beta={}\n", ce.join(","))
 }
 
 /// Run `rsem report`: load `opts.dir`, compute the statistics, write
@@ -240,9 +378,15 @@ fn header(opts: &ReportOptions, grouping: &table::Grouping, s: &ReportSummary) -
 pub fn run_report(opts: &ReportOptions) -> Result<ReportSummary> {
     validate(opts)?;
     let ds = load::load(&opts.dir)?;
-    let grouping = table::grouping(&ds, &opts.by)?;
-    let groups = table::build_groups(&ds, &grouping, opts);
-    let rows = table::aggregate(&groups, &grouping, opts);
+    let grouping = table::grouping(&ds, &opts.by, opts.x_axis.as_deref())?;
+    let worst = match opts.diverged {
+        Diverged::Worst if !ds.diverged.is_empty() => Some(worst_return(&ds, opts)?),
+        Diverged::Worst => worst_return(&ds, opts).ok(),
+        Diverged::Drop => None,
+    };
+    let stats_list = table::stat_list(opts);
+    let groups = table::build_groups(&ds, &grouping, opts, &stats_list, worst);
+    let rows = table::aggregate(&groups, &grouping, opts, stats_list.len());
 
     let mut warnings = Vec::new();
     if !ds.has_runs_table {
@@ -319,18 +463,18 @@ pub fn run_report(opts: &ReportOptions) -> Result<ReportSummary> {
         n_runs: ds.runs.len() + ds.diverged.len() + ds.missing.len(),
         warnings,
     };
-    let tables = table::render_tables(&summary.rows, &grouping, opts);
-    summary.table = format!("{}\n{}", header(opts, &grouping, &summary), tables);
+    let tables = table::render_tables(&summary.rows, &grouping, opts, &stats_list);
+    summary.table = format!("{}\n{}", header(opts, &grouping, &summary, worst), tables);
 
     let write = |path: &PathBuf, text: &str| -> Result<()> {
         std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
     };
     write(
         &summary.summary_csv,
-        &table::summary_csv(&summary.rows, &grouping),
+        &table::summary_csv(&summary.rows, &grouping, &stats_list),
     )?;
-    let settings = render::settings_json(opts, &ds, &grouping, &summary);
-    let json_rows = table::summary_json_rows(&summary.rows, &grouping);
+    let settings = render::settings_json(opts, &ds, &grouping, &summary, worst);
+    let json_rows = table::summary_json_rows(&summary.rows, &grouping, &stats_list);
     let json = format!(
         "{{\n\"settings\": {},\n\"rows\": [\n{}\n]\n}}\n",
         settings,
@@ -344,10 +488,12 @@ pub fn run_report(opts: &ReportOptions) -> Result<ReportSummary> {
         &groups,
         &summary.rows,
         opts,
+        &stats_list,
+        worst,
         &summary.out_dir,
     )?;
     summary.figures = figs.iter().map(|f| f.png.clone()).collect();
-    let md = render::report_md(opts, &ds, &grouping, &summary, &tables, &figs);
+    let md = render::report_md(opts, &ds, &grouping, &summary, &tables, &figs, worst);
     write(&summary.report_md, &md)?;
 
     if !opts.quiet {

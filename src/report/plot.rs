@@ -763,6 +763,399 @@ pub fn fig_vs_param(
 }
 
 // ---------------------------------------------------------------------------
+// 5. Tail statistics vs a numeric axis (2 × 2 panels)
+// ---------------------------------------------------------------------------
+
+/// Symmetric-log transform `sign(x)·log10(1 + |x|/c)`: linear near 0 (within
+/// `c`), logarithmic beyond, defined for both signs and 0.
+pub fn symlog(x: f64, c: f64) -> f64 {
+    x.signum() * (1.0 + x.abs() / c).log10()
+}
+
+/// Inverse of [`symlog`].
+pub fn symlog_inv(t: f64, c: f64) -> f64 {
+    t.signum() * c * (10f64.powf(t.abs()) - 1.0)
+}
+
+/// One panel of [`fig_vs_axis`]: title, y label and its series.
+pub type AxisPanel = (String, String, Vec<ParamSeries>);
+
+struct VsAxisFig<'a> {
+    panels: &'a [AxisPanel],
+    xlabel: &'a str,
+    title: &'a str,
+    /// `Some(c)`: symlog x with linear threshold `c`.
+    symlog: Option<f64>,
+}
+
+impl VsAxisFig<'_> {
+    fn tx(&self, x: f64) -> f64 {
+        match self.symlog {
+            Some(c) => symlog(x, c),
+            None => x,
+        }
+    }
+}
+
+impl Figure for VsAxisFig<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        let size = caption_size(root, self.title);
+        let root = root.titled(self.title, (FONT, size)).map_err(pe)?;
+        let areas = root.split_evenly((2, 2));
+        // The real x values become the tick positions (labelled with their real values).
+        let mut ticks: Vec<f64> = self
+            .panels
+            .iter()
+            .flat_map(|p| p.2.iter().flat_map(|s| s.1.iter().map(|q| q.0)))
+            .filter(|x| x.is_finite())
+            .collect();
+        ticks.sort_by(f64::total_cmp);
+        ticks.dedup();
+        let tt: Vec<f64> = ticks.iter().map(|&x| self.tx(x)).collect();
+        let span = finite_range(tt.iter().copied())
+            .map(|(a, b)| b - a)
+            .filter(|s| *s > 0.0)
+            .unwrap_or(1.0);
+        let xr = padded(finite_range(tt.iter().copied()), 0.06);
+        for (area, (ptitle, ylabel, series)) in areas.iter().zip(self.panels) {
+            let k = series.len();
+            let dodge = |i: usize| (i as f64 - (k as f64 - 1.0) / 2.0) * 0.01 * span;
+            let pts: Vec<(f64, f64)> = series
+                .iter()
+                .enumerate()
+                .flat_map(|(i, s)| {
+                    s.1.iter().flat_map(move |p| {
+                        let x = self.tx(p.0) + dodge(i);
+                        [(x, p.1), (x, p.2), (x, p.3)]
+                    })
+                })
+                .filter(|p| p.0.is_finite() && p.1.is_finite())
+                .collect();
+            let yr = padded(finite_range(pts.iter().map(|p| p.1)), 0.08);
+            let keys = tt.clone();
+            let mut chart = ChartBuilder::on(area)
+                .caption(ptitle, (FONT, caption_size(area, ptitle).min(18)))
+                .margin(10)
+                .margin_right(24)
+                .x_label_area_size(46)
+                .y_label_area_size(70)
+                .build_cartesian_2d((xr.0..xr.1).with_key_points(keys), yr.0..yr.1)
+                .map_err(pe)?;
+            let c = self.symlog;
+            chart
+                .configure_mesh()
+                .x_desc(self.xlabel)
+                .y_desc(ylabel.as_str())
+                .label_style((FONT, 14))
+                .axis_desc_style((FONT, 16))
+                .light_line_style(RGBColor(246, 246, 246))
+                .bold_line_style(RGBColor(220, 220, 220))
+                .x_label_formatter(&|v: &f64| match c {
+                    Some(c) => fmt_tick(symlog_inv(*v, c)),
+                    None => fmt_tick(*v),
+                })
+                .y_labels(6)
+                .y_label_formatter(&|v: &f64| fmt_tick(*v))
+                .draw()
+                .map_err(pe)?;
+            for (i, (label, data)) in series.iter().enumerate() {
+                let col = series_color(i);
+                let d = dodge(i);
+                let mut sorted: Vec<ParamPoint> = data.clone();
+                sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
+                for &(x, _, lo, hi) in &sorted {
+                    if !(x.is_finite() && lo.is_finite() && hi.is_finite()) {
+                        continue;
+                    }
+                    let x = self.tx(x) + d;
+                    chart
+                        .draw_series([
+                            EmptyElement::at((x, lo))
+                                + PathElement::new(vec![(-4, 0), (4, 0)], col.stroke_width(2)),
+                            EmptyElement::at((x, hi))
+                                + PathElement::new(vec![(-4, 0), (4, 0)], col.stroke_width(2)),
+                        ])
+                        .map_err(pe)?;
+                    chart
+                        .draw_series(std::iter::once(PathElement::new(
+                            vec![(x, lo), (x, hi)],
+                            col.stroke_width(2),
+                        )))
+                        .map_err(pe)?;
+                }
+                let line: Vec<(f64, f64)> =
+                    sorted.iter().map(|p| (self.tx(p.0) + d, p.1)).collect();
+                let mut first = true;
+                for run in finite_runs(line.iter().copied()) {
+                    let ann = chart
+                        .draw_series(LineSeries::new(run.iter().copied(), col.stroke_width(2)))
+                        .map_err(pe)?;
+                    if first {
+                        ann.label(label.clone()).legend(move |(x, y)| {
+                            EmptyElement::at((x, y))
+                                + PathElement::new(vec![(0, 0), (22, 0)], col.stroke_width(2))
+                                + Circle::new((11, 0), 4, col.filled())
+                        });
+                        first = false;
+                    }
+                    chart
+                        .draw_series(run.iter().map(|&p| Circle::new(p, 4, col.filled())))
+                        .map_err(pe)?;
+                }
+            }
+            if !series.is_empty() {
+                let xr_t = (xr.0, xr.1);
+                chart
+                    .configure_series_labels()
+                    .position(legend_corner(&pts, xr_t, yr))
+                    .margin(8)
+                    .legend_area_size(30)
+                    .label_font((FONT, 14))
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(RGBColor(160, 160, 160))
+                    .draw()
+                    .map_err(pe)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Size of the 2 × 2 axis figure.
+pub const AXIS_SIZE: (u32, u32) = (1300, 940);
+
+/// Up to four panels (e.g. 0.05-quantile, CVaR, count below threshold, CE)
+/// of a statistic against a numeric axis: markers with vertical 95% CI
+/// bars, joined per series, series dodged horizontally. Ticks sit at the
+/// axis values present and are labelled with their real values; with
+/// `symlog = Some(c)` x is drawn on a symmetric-log scale (linear within
+/// `±c`), for axes with both signs such as β.
+pub fn fig_vs_axis(
+    path_stem: &Path,
+    panels: &[AxisPanel],
+    xlabel: &str,
+    title: &str,
+    symlog: Option<f64>,
+) -> Result<()> {
+    let fig = VsAxisFig {
+        panels,
+        xlabel,
+        title,
+        symlog,
+    };
+    render_both(path_stem, AXIS_SIZE, &fig).map(|_| ())
+}
+
+// ---------------------------------------------------------------------------
+// 6. Heatmap of paired differences
+// ---------------------------------------------------------------------------
+
+/// One heatmap cell: the paired difference and whether its CI excludes 0.
+pub type HeatCell = Option<(f64, bool)>;
+
+/// Diverging colour for `v` in `[-vmax, vmax]`: red below 0, white at 0,
+/// blue above (ColorBrewer RdBu end points).
+pub fn diverging_color(v: f64, vmax: f64) -> RGBColor {
+    let t = if vmax > 0.0 {
+        (v / vmax).clamp(-1.0, 1.0)
+    } else {
+        0.0
+    };
+    let (w, end) = if t >= 0.0 {
+        ((247.0, 247.0, 247.0), (33.0, 102.0, 172.0))
+    } else {
+        ((247.0, 247.0, 247.0), (178.0, 24.0, 43.0))
+    };
+    let a = t.abs();
+    let mix = |x: f64, y: f64| (x + (y - x) * a).round() as u8;
+    RGBColor(mix(w.0, end.0), mix(w.1, end.1), mix(w.2, end.2))
+}
+
+struct HeatmapFig<'a> {
+    xlabels: &'a [String],
+    ylabels: &'a [String],
+    /// `cells[y][x]`.
+    cells: &'a [Vec<HeatCell>],
+    xlabel: &'a str,
+    ylabel: &'a str,
+    title: &'a str,
+    cbar: &'a str,
+}
+
+impl Figure for HeatmapFig<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        let size = caption_size(root, self.title);
+        let root = root.titled(self.title, (FONT, size)).map_err(pe)?;
+        let (w, _) = root.dim_in_pixel();
+        let (main, bar) = root.split_horizontally(w.saturating_sub(170));
+        let nx = self.xlabels.len().max(1);
+        let ny = self.ylabels.len().max(1);
+        let vmax = self
+            .cells
+            .iter()
+            .flatten()
+            .flatten()
+            .map(|c| c.0.abs())
+            .filter(|v| v.is_finite())
+            .fold(0.0f64, f64::max);
+        let vmax = if vmax > 0.0 { vmax } else { 1.0 };
+        let xk: Vec<f64> = (0..nx).map(|i| i as f64 + 0.5).collect();
+        let yk: Vec<f64> = (0..ny).map(|i| i as f64 + 0.5).collect();
+        let mut chart = ChartBuilder::on(&main)
+            .margin(12)
+            .x_label_area_size(52)
+            .y_label_area_size(90)
+            .build_cartesian_2d(
+                (0.0..nx as f64).with_key_points(xk),
+                (0.0..ny as f64).with_key_points(yk),
+            )
+            .map_err(pe)?;
+        let xl = self.xlabels;
+        let yl = self.ylabels;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc(self.xlabel)
+            .y_desc(self.ylabel)
+            .label_style((FONT, 14))
+            .axis_desc_style((FONT, 16))
+            .x_label_formatter(&|v: &f64| {
+                xl.get(v.floor().max(0.0) as usize)
+                    .cloned()
+                    .unwrap_or_default()
+            })
+            .y_label_formatter(&|v: &f64| {
+                yl.get(v.floor().max(0.0) as usize)
+                    .cloned()
+                    .unwrap_or_default()
+            })
+            .draw()
+            .map_err(pe)?;
+        for (yi, row) in self.cells.iter().enumerate() {
+            for (xi, cell) in row.iter().enumerate() {
+                let (x0, y0) = (xi as f64, yi as f64);
+                let rect = [(x0 + 0.02, y0 + 0.02), (x0 + 0.98, y0 + 0.98)];
+                match cell {
+                    Some((v, sig)) if v.is_finite() => {
+                        chart
+                            .draw_series(std::iter::once(Rectangle::new(
+                                rect,
+                                diverging_color(*v, vmax).filled(),
+                            )))
+                            .map_err(pe)?;
+                        if *sig {
+                            chart
+                                .draw_series(std::iter::once(Rectangle::new(
+                                    rect,
+                                    BLACK.stroke_width(3),
+                                )))
+                                .map_err(pe)?;
+                        }
+                        let text = format!("{}{}", fmt_fixed1(*v), if *sig { "*" } else { "" });
+                        let col = if v.abs() > 0.6 * vmax { WHITE } else { BLACK };
+                        chart
+                            .draw_series(std::iter::once(Text::new(
+                                text,
+                                (x0 + 0.5, y0 + 0.5),
+                                (FONT, 14).into_font().color(&col).pos(
+                                    plotters::style::text_anchor::Pos::new(
+                                        plotters::style::text_anchor::HPos::Center,
+                                        plotters::style::text_anchor::VPos::Center,
+                                    ),
+                                ),
+                            )))
+                            .map_err(pe)?;
+                    }
+                    _ => {
+                        chart
+                            .draw_series(std::iter::once(Rectangle::new(
+                                rect,
+                                RGBColor(225, 225, 225).filled(),
+                            )))
+                            .map_err(pe)?;
+                    }
+                }
+            }
+        }
+        // Colour bar.
+        let mut cb = ChartBuilder::on(&bar)
+            .margin(12)
+            .margin_top(20)
+            .x_label_area_size(52)
+            .y_label_area_size(0)
+            .right_y_label_area_size(100)
+            .build_cartesian_2d(0.0..1.0, -vmax..vmax)
+            .map_err(pe)?
+            .set_secondary_coord(0.0..1.0, -vmax..vmax);
+        cb.configure_mesh()
+            .disable_mesh()
+            .disable_x_axis()
+            .disable_y_axis()
+            .draw()
+            .map_err(pe)?;
+        cb.configure_secondary_axes()
+            .y_desc(self.cbar)
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, 14))
+            .y_labels(7)
+            .y_label_formatter(&|v: &f64| fmt_tick(*v))
+            .draw()
+            .map_err(pe)?;
+        let steps = 100;
+        cb.draw_series((0..steps).map(|i| {
+            let a = -vmax + 2.0 * vmax * i as f64 / steps as f64;
+            let b = -vmax + 2.0 * vmax * (i + 1) as f64 / steps as f64;
+            Rectangle::new(
+                [(0.0, a), (1.0, b)],
+                diverging_color(0.5 * (a + b), vmax).filled(),
+            )
+        }))
+        .map_err(pe)?;
+        Ok(())
+    }
+}
+
+/// One decimal (trimmed `-0.0` → `0.0`).
+fn fmt_fixed1(v: f64) -> String {
+    let s = format!("{v:.1}");
+    if s == "-0.0" {
+        "0.0".into()
+    } else {
+        s
+    }
+}
+
+/// Size of the heatmap.
+pub const HEATMAP_SIZE: (u32, u32) = (1100, 640);
+
+/// Heatmap of paired differences: `cells[y][x]` coloured on a diverging map
+/// centred on 0 (symmetric range ±max|Δ|, red < 0 < blue), printed with one
+/// decimal; cells whose CI excludes 0 get a bold black border and an
+/// asterisk; missing cells are grey. A colour bar labelled `cbar` sits on the
+/// right.
+#[allow(clippy::too_many_arguments)]
+pub fn fig_heatmap(
+    path_stem: &Path,
+    xlabels: &[String],
+    ylabels: &[String],
+    cells: &[Vec<HeatCell>],
+    xlabel: &str,
+    ylabel: &str,
+    title: &str,
+    cbar: &str,
+) -> Result<()> {
+    let fig = HeatmapFig {
+        xlabels,
+        ylabels,
+        cells,
+        xlabel,
+        ylabel,
+        title,
+        cbar,
+    };
+    render_both(path_stem, HEATMAP_SIZE, &fig).map(|_| ())
+}
+// ---------------------------------------------------------------------------
 // Tests
 // ---------------------------------------------------------------------------
 

@@ -40,8 +40,8 @@ use rayon::prelude::*;
 use super::load::{AxisValue, Dataset, ModelInfo, MODEL_PARAMS};
 use super::plot::{self, Band, ParamSeries};
 use super::stats;
-use super::table::{self, derive_seed, Group, GroupRow, Grouping, LEVEL};
-use super::{ReportOptions, ReportSummary};
+use super::table::{self, derive_seed, Group, GroupRow, Grouping, Stat, LEVEL};
+use super::{Diverged, ReportOptions, ReportSummary};
 
 /// Moving-average length (episodes) used to smooth training curves.
 pub const TRAIN_SMOOTH: usize = 20;
@@ -334,12 +334,15 @@ fn titled(base: &str, facet: &str) -> String {
 }
 
 /// Draw all figures into `out_dir`.
+#[allow(clippy::too_many_arguments)]
 pub fn figures(
     ds: &Dataset,
     g: &Grouping,
     groups: &[Group],
     rows: &[GroupRow],
     opts: &ReportOptions,
+    stats_list: &[Stat],
+    worst: Option<f64>,
     out_dir: &Path,
 ) -> Result<Vec<FigureFile>> {
     plot::ensure_font()?;
@@ -384,6 +387,12 @@ pub fn figures(
         idx
     };
     let s = opts.sigma;
+    let unit = super::return_unit(ds);
+    let u = if unit.is_empty() {
+        String::new()
+    } else {
+        format!(" ({unit})")
+    };
 
     // 1. Moving quantile.
     for (facet, gs) in &by_facet {
@@ -401,11 +410,11 @@ pub fn figures(
             let x: Vec<f64> = (0..median.len())
                 .map(|k| (k + opts.window) as f64)
                 .collect();
-            if let Some(m) = grp.members.iter().min_by(|a, b| {
-                a.seed
-                    .cmp(&b.seed)
-                    .then(ds.runs[a.run].run_id.cmp(&ds.runs[b.run].run_id))
-            }) {
+            if let Some(m) = grp
+                .members
+                .iter()
+                .min_by(|a, b| a.seed.cmp(&b.seed).then(a.run_id.cmp(&b.run_id)))
+            {
                 let mut c = m.moving.clone();
                 c.truncate(median.len());
                 one_seed.push((label.clone(), c));
@@ -430,7 +439,7 @@ pub fn figures(
                 ),
                 &desc,
             ),
-            &format!("{s}-quantile of return"),
+            &format!("{s}-quantile of test return{u}"),
         )?;
     }
 
@@ -443,7 +452,14 @@ pub fn figures(
             let pooled: Vec<f64> = grp
                 .members
                 .iter()
-                .flat_map(|m| ds.runs[m.run].test[m.test].1.iter().map(|&v| f64::from(v)))
+                .flat_map(|m| match m.run {
+                    Some(r) => ds.runs[r].test[m.test]
+                        .1
+                        .iter()
+                        .map(|&v| f64::from(v))
+                        .collect(),
+                    None => vec![worst.unwrap_or(f64::NAN); m.n],
+                })
                 .collect();
             let med = stats::median(&pooled);
             let pts: Vec<(f64, f64)> = stats::ecdf(&pooled)
@@ -460,8 +476,8 @@ pub fn figures(
                 "Lower tail of pooled test returns (below the median)",
                 &desc,
             ),
-            "return",
-            "P(R ≤ x)",
+            &format!("test return x{u}"),
+            "P(R ≤ x) (fraction of test episodes)",
         )?;
     }
 
@@ -480,7 +496,7 @@ pub fn figures(
             for (_, label, gs) in entries {
                 let mut runs: Vec<usize> = gs
                     .iter()
-                    .flat_map(|grp| grp.members.iter().map(|m| m.run))
+                    .flat_map(|grp| grp.members.iter().filter_map(|m| m.run))
                     .collect();
                 runs.sort_unstable();
                 runs.dedup();
@@ -515,7 +531,7 @@ pub fn figures(
                     &desc,
                 ),
                 "training episode",
-                "return (mean over seeds, 95% CI)",
+                &format!("training return{u} (mean over seeds, 95% CI)"),
             )?;
         }
     }
@@ -549,7 +565,7 @@ pub fn figures(
                 &stem,
                 &series,
                 &param_label(param),
-                &format!("{s}-quantile of test return"),
+                &format!("{s}-quantile of test return{u}"),
                 &titled(
                     &format!("Tail {s}-quantile vs test model (mean over seeds, 95% CI)"),
                     &desc,
@@ -558,7 +574,329 @@ pub fn figures(
         }
     }
 
+    // 5. Tail statistics vs a numeric axis.
+    if let Some(xpos) = axis_figure_axis(g, groups, opts) {
+        let xname = g.axes[xpos].clone();
+        let ce_idx = opts
+            .ce_betas
+            .first()
+            .and_then(|b| table::stat_index(stats_list, &format!("ce_{}", table::fmt_plain(*b))))
+            .or_else(|| table::stat_index(stats_list, "ce"));
+        let ce_title = match opts.ce_betas.first() {
+            Some(b) => format!("certainty equivalent at β = {}", table::fmt_plain(*b)),
+            None => "certainty equivalent at the agent's β".to_string(),
+        };
+        let panels_def: Vec<(usize, String, String)> = [
+            (
+                Some(table::QUANTILE),
+                format!("{s}-quantile of test return"),
+                format!("{s}-quantile{u}"),
+            ),
+            (
+                table::stat_index(stats_list, "cvar"),
+                format!("CVaR_{s} (mean of worst {s}·n returns)"),
+                format!("CVaR{u}"),
+            ),
+            (
+                table::stat_index(stats_list, "count_below"),
+                format!(
+                    "test episodes with return < {}",
+                    table::fmt_plain(opts.threshold)
+                ),
+                "episodes (count)".to_string(),
+            ),
+            (ce_idx, ce_title, format!("CE{u}")),
+        ]
+        .into_iter()
+        .filter_map(|(i, t, y)| i.map(|i| (i, t, y)))
+        .collect();
+        let mut facets: BTreeMap<Option<u32>, Vec<&GroupRow>> = BTreeMap::new();
+        for r in rows {
+            facets.entry(r.key.model).or_default().push(r);
+        }
+        let xs: Vec<f64> = rows
+            .iter()
+            .filter_map(|r| r.key.axes[xpos].as_f64())
+            .collect();
+        let both_signs = xs.iter().any(|&x| x < 0.0) && xs.iter().any(|&x| x > 0.0);
+        let c = xs
+            .iter()
+            .map(|x| x.abs())
+            .filter(|&x| x > 0.0)
+            .fold(f64::INFINITY, f64::min);
+        let symlog = (both_signs && c.is_finite()).then_some(c);
+        for (model, rs) in facets {
+            let mut panels = Vec::new();
+            for (si, ptitle, ylabel) in &panels_def {
+                let mut series: BTreeMap<Vec<AxisValue>, ParamSeries> = BTreeMap::new();
+                for r in &rs {
+                    let other: Vec<AxisValue> = r
+                        .key
+                        .axes
+                        .iter()
+                        .enumerate()
+                        .filter(|(i, _)| *i != xpos)
+                        .map(|(_, v)| v.clone())
+                        .collect();
+                    let label = line_label(g, xpos, &other);
+                    let ci = &r.stats[*si];
+                    series
+                        .entry(other)
+                        .or_insert_with(|| (label, Vec::new()))
+                        .1
+                        .push((
+                            r.key.axes[xpos].as_f64().unwrap_or(f64::NAN),
+                            ci.point,
+                            ci.lo,
+                            ci.hi,
+                        ));
+                }
+                panels.push((
+                    ptitle.clone(),
+                    ylabel.clone(),
+                    series.into_values().collect::<Vec<_>>(),
+                ));
+            }
+            let facet = Facet {
+                axes: vec![("x".to_string(), AxisValue::Str(xname.clone()))],
+                model,
+            };
+            let (stem, desc) = push("fig-axis", &facet, &ds.models);
+            let desc = desc.trim_start_matches("x = ").to_string();
+            let model_desc = desc
+                .split_once(", ")
+                .map(|d| d.1.to_string())
+                .unwrap_or_default();
+            plot::fig_vs_axis(
+                &stem,
+                &panels,
+                &axis_label(&xname, symlog.is_some()),
+                &titled(
+                    &format!("Tail statistics vs {xname} (mean over seeds, 95% CI)"),
+                    &model_desc,
+                ),
+                symlog,
+            )?;
+        }
+    }
+
+    // 6. Heatmaps of the paired Δ vs β = 0.
+    if let Some(hm) = heatmap_layout(g, rows, &ds.models) {
+        let ce_key = opts
+            .ce_betas
+            .first()
+            .map(|b| format!("ce_{}", table::fmt_plain(*b)))
+            .unwrap_or_else(|| "ce".to_string());
+        let defs = [
+            (
+                "fig-heatmap-quantile",
+                table::QUANTILE,
+                format!("{s}-quantile"),
+            ),
+            (
+                "fig-heatmap-ce",
+                table::stat_index(stats_list, &ce_key).unwrap_or(usize::MAX),
+                match opts.ce_betas.first() {
+                    Some(b) => format!("CE at β = {}", table::fmt_plain(*b)),
+                    None => "CE".to_string(),
+                },
+            ),
+        ];
+        for (kind, si, what) in defs {
+            if si == usize::MAX {
+                continue;
+            }
+            for (facet, cells) in hm.cells(rows, si) {
+                let (stem, desc) = push(kind, &facet, &ds.models);
+                plot::fig_heatmap(
+                    &stem,
+                    &hm.xlabels,
+                    &hm.ylabels,
+                    &cells,
+                    "β (risk parameter)",
+                    &hm.ylabel,
+                    &titled(
+                        &format!(
+                            "Paired Δ {what} vs β = 0 (mean over seeds; * = 95% CI excludes 0)"
+                        ),
+                        &desc,
+                    ),
+                    &format!("Δ {what}{u}, β − (β = 0)"),
+                )?;
+            }
+        }
+    }
+
     Ok(out)
+}
+
+/// The axis of the axis figure: `--x`, else β when it has at least
+/// [`super::AUTO_AXIS_MIN`] values; its position in the grouping axes.
+fn axis_figure_axis(g: &Grouping, groups: &[Group], opts: &ReportOptions) -> Option<usize> {
+    match &opts.x_axis {
+        Some(x) => g.axes.iter().position(|a| a == x),
+        None => {
+            let p = g.beta_pos?;
+            let mut vals: Vec<&AxisValue> = groups.iter().map(|x| &x.key.axes[p]).collect();
+            vals.sort();
+            vals.dedup();
+            (vals.len() >= super::AUTO_AXIS_MIN).then_some(p)
+        }
+    }
+}
+
+/// Axis label with units for a grid axis.
+fn axis_label(name: &str, symlog: bool) -> String {
+    let base = match name {
+        "beta" => "β (risk parameter)".to_string(),
+        "lr" => "learning rate α".to_string(),
+        "m_steps" => "M-steps per EM iteration K".to_string(),
+        "episodes_per_iter" => "episodes per EM iteration N".to_string(),
+        "train_episodes" => "training episodes".to_string(),
+        "hidden" => "hidden units".to_string(),
+        other => other.to_string(),
+    };
+    if symlog {
+        format!("{base}, symmetric-log scale")
+    } else {
+        base
+    }
+}
+
+/// Series label of the axis figure: the non-x grouping axes.
+fn line_label(g: &Grouping, xpos: usize, other: &[AxisValue]) -> String {
+    let names: Vec<&String> = g
+        .axes
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != xpos)
+        .map(|(_, a)| a)
+        .collect();
+    if names.is_empty() {
+        return "all runs".to_string();
+    }
+    names
+        .iter()
+        .zip(other)
+        .map(|(a, v)| format!("{a} = {v}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Rows and columns of the Δ heatmaps: β ≠ 0 values (x) × the test model,
+/// or else the first other grouping axis (y); facets are the remaining
+/// grouping axes.
+struct HeatmapLayout {
+    betas: Vec<AxisValue>,
+    xlabels: Vec<String>,
+    /// y values: `Ok(model index)` or `Err(axis value)`.
+    ys: Vec<Result<u32, AxisValue>>,
+    ylabels: Vec<String>,
+    ylabel: String,
+    beta_pos: usize,
+    /// Position of the y axis among the grouping axes (None = model).
+    y_pos: Option<usize>,
+    /// Facet axes: (position among the grouping axes, name).
+    facet_axes: Vec<(usize, String)>,
+}
+
+fn heatmap_layout(g: &Grouping, rows: &[GroupRow], models: &[ModelInfo]) -> Option<HeatmapLayout> {
+    let bp = g.beta_pos?;
+    if !rows
+        .iter()
+        .any(|r| matches!(r.paired, table::Paired::Diff { .. }))
+    {
+        return None;
+    }
+    let mut betas: Vec<AxisValue> = rows
+        .iter()
+        .map(|r| r.key.axes[bp].clone())
+        .filter(|v| v.as_f64() != Some(0.0))
+        .collect();
+    betas.sort();
+    betas.dedup();
+    let (ys, ylabels, ylabel, y_pos) = if g.by_model && models.len() > 1 {
+        (
+            models.iter().map(|m| Ok(m.index)).collect::<Vec<_>>(),
+            models
+                .iter()
+                .map(|m| format!("{} (L = {})", m.index, table::fmt_plain(m.length)))
+                .collect(),
+            "test model (pole half-length L)".to_string(),
+            None,
+        )
+    } else {
+        let yp = (0..g.axes.len()).find(|&i| {
+            i != bp && {
+                let mut v: Vec<&AxisValue> = rows.iter().map(|r| &r.key.axes[i]).collect();
+                v.sort();
+                v.dedup();
+                v.len() > 1
+            }
+        })?;
+        let mut v: Vec<AxisValue> = rows.iter().map(|r| r.key.axes[yp].clone()).collect();
+        v.sort();
+        v.dedup();
+        (
+            v.iter().cloned().map(Err).collect(),
+            v.iter().map(|x| x.to_string()).collect(),
+            axis_label(&g.axes[yp], false),
+            Some(yp),
+        )
+    };
+    Some(HeatmapLayout {
+        xlabels: betas.iter().map(|b| b.to_string()).collect(),
+        betas,
+        ys,
+        ylabels,
+        ylabel,
+        beta_pos: bp,
+        facet_axes: (0..g.axes.len())
+            .filter(|&i| i != bp && Some(i) != y_pos)
+            .map(|i| (i, g.axes[i].clone()))
+            .collect(),
+        y_pos,
+    })
+}
+
+impl HeatmapLayout {
+    /// Per facet, `cells[y][x]` of statistic `si`.
+    fn cells(&self, rows: &[GroupRow], si: usize) -> Vec<(Facet, Vec<Vec<plot::HeatCell>>)> {
+        let mut out: BTreeMap<Facet, Vec<Vec<plot::HeatCell>>> = BTreeMap::new();
+        for r in rows {
+            let table::Paired::Diff { diff, .. } = &r.paired else {
+                continue;
+            };
+            let facet = Facet {
+                axes: self
+                    .facet_axes
+                    .iter()
+                    .map(|(i, a)| (a.clone(), r.key.axes[*i].clone()))
+                    .collect(),
+                model: None,
+            };
+            let Some(x) = self
+                .betas
+                .iter()
+                .position(|b| *b == r.key.axes[self.beta_pos])
+            else {
+                continue;
+            };
+            let yv = match self.y_pos {
+                None => r.key.model.map(Ok),
+                Some(p) => Some(Err(r.key.axes[p].clone())),
+            };
+            let Some(y) = yv.and_then(|yv| self.ys.iter().position(|v| *v == yv)) else {
+                continue;
+            };
+            let grid = out
+                .entry(facet)
+                .or_insert_with(|| vec![vec![None; self.betas.len()]; self.ys.len()]);
+            let c = &diff[si];
+            grid[y][x] = Some((c.point, c.lo > 0.0 || c.hi < 0.0));
+        }
+        out.into_iter().collect()
+    }
 }
 
 fn keyed_label(g: &Grouping, axes: &[AxisValue]) -> String {
@@ -576,6 +914,7 @@ pub fn settings_json(
     ds: &Dataset,
     g: &Grouping,
     s: &ReportSummary,
+    worst: Option<f64>,
 ) -> String {
     let v = serde_json::json!({
         "dataset": opts.dir.display().to_string(),
@@ -592,6 +931,9 @@ pub fn settings_json(
         "n_used": s.n_used,
         "n_diverged": s.n_diverged,
         "n_missing": s.n_missing,
+        "diverged": opts.diverged.name(),
+        "worst_return": worst,
+        "ce_beta": opts.ce_betas,
         "rsem_version": env!("CARGO_PKG_VERSION"),
         "dataset_rsem_version": ds.version,
     });
@@ -606,6 +948,7 @@ pub fn report_md(
     s: &ReportSummary,
     tables: &str,
     figs: &[FigureFile],
+    worst: Option<f64>,
 ) -> String {
     let mut md = String::new();
     let sig = opts.sigma;
@@ -650,8 +993,29 @@ pub fn report_md(
     );
     let _ = writeln!(
         md,
-        "- runs: {} total, {} used, {} diverged (skipped), {} ok without test returns",
+        "- runs: {} total, {} used, {} diverged, {} ok without test returns",
         s.n_runs, s.n_used, s.n_diverged, s.n_missing
+    );
+    let _ = writeln!(
+        md,
+        "- diverged runs: {}",
+        match (opts.diverged, worst) {
+            (Diverged::Worst, Some(w)) => format!(
+                "scored as the worst outcome (return {} on every test episode) and kept in \
+                 every statistic and pairing (`--diverged worst`)",
+                table::fmt_plain(w)
+            ),
+            (Diverged::Worst, None) => "none to score (`--diverged worst`)".to_string(),
+            (Diverged::Drop, _) => {
+                "left out of the statistics, counted per group (`--diverged drop`)".to_string()
+            }
+        }
+    );
+    let ce: Vec<String> = opts.ce_betas.iter().map(|b| table::fmt_plain(*b)).collect();
+    let _ = writeln!(
+        md,
+        "- evaluation β of the certainty equivalents: {}",
+        ce.join(", ")
     );
     let _ = writeln!(
         md,
@@ -686,11 +1050,19 @@ pub fn report_md(
          {sig}-quantile (the floor({sig}·n)+1-th smallest return), `cvar` = mean of the \
          worst max(1, ceil({sig}·n)) returns, `mean`, `median`, `iqm` (interquartile mean, \
          25% trimmed), `count_below` / `frac_below` = number / fraction of returns below {}, \
-         `moving_quantile_mean` = mean of the moving-window {sig}-quantile curve (window {}). \
+         `moving_quantile_mean` = mean of the moving-window {sig}-quantile curve (window {}), \
+         `ce` = certainty equivalent (1/β)·log mean e^{{βR}} at the run's own β (the criterion \
+         that agent optimises; the mean for β = 0), `ce_b` = the same at a fixed evaluation \
+         β = b for every agent (one criterion for all), `variance` / `std` of the test \
+         returns (n − 1 denominator). \
          Each cell is the mean over seeds `[95% CI]` (percentile bootstrap over seeds). \
          `diff_vs_beta0` = paired difference stat(β) − stat(β = 0) on the seeds present in \
          both groups; `p_improve` = fraction of seed pairs where the β ≠ 0 run has the higher \
-         {sig}-quantile (ties ½). `ref` marks the β = 0 reference rows, `NA` a missing value. \
+         {sig}-quantile (ties ½). `p_holm` = two-sided bootstrap p-value of Δ = 0 \
+         (2·min(P(Δ* ≤ 0), P(Δ* ≥ 0)) over the paired replicates), Holm-adjusted over all \
+         comparisons of that table; each table ends with a multiple-comparison note (how many \
+         CIs exclude 0 against about 5% of them by chance). `n_diverged` counts the group's \
+         diverged runs in every table. `ref` marks the β = 0 reference rows, `NA` a missing value. \
          Returns are printed with 2 decimals, fractions and probabilities with 3; \
          summary.csv / summary.json hold full precision.\n",
         table::fmt_plain(opts.threshold),
@@ -718,6 +1090,36 @@ pub fn report_md(
                  band: 95% percentile-bootstrap interval over seeds; both evaluated on at \
                  most {TRAIN_POINTS} evenly spaced episodes and the last one."
             ),
+            "fig-axis" => format!(
+                "Tail statistics of the test returns against a numeric grid axis: the \
+                 {sig}-quantile, CVaR_{sig}, the number of test episodes with return below {} \
+                 and the certainty equivalent (columns `quantile`, `cvar`, `count_below`, `{}`). \
+                 Markers: mean over seeds; bars: 95% percentile-bootstrap intervals; one line \
+                 per value of the other grouping axes, dodged horizontally. Ticks are at the \
+                 axis values and labelled with them; an axis with both signs (β) is drawn on a \
+                 symmetric-log scale (linear within ± its smallest non-zero |value|).",
+                table::fmt_plain(opts.threshold),
+                opts.ce_betas
+                    .first()
+                    .map(|b| format!("ce_{}", table::fmt_plain(*b)))
+                    .unwrap_or_else(|| "ce".into())
+            ),
+            "fig-heatmap-quantile" | "fig-heatmap-ce" => format!(
+                "Paired difference Δ = stat(β) − stat(β = 0) on common seeds (the \
+                 `diff_vs_beta0` column of the `{}` table) per β ≠ 0 and test model (or second \
+                 grouping axis). Diverging colours centred on 0 (blue: β better, red: worse); \
+                 a bold border and `*` mark cells whose 95% CI excludes 0 (not adjusted for \
+                 multiplicity: see the note under the table and the `p_holm` column); grey: no \
+                 comparison.",
+                if kind == "fig-heatmap-ce" {
+                    opts.ce_betas
+                        .first()
+                        .map(|b| format!("ce_{}", table::fmt_plain(*b)))
+                        .unwrap_or_else(|| "ce".into())
+                } else {
+                    "quantile".to_string()
+                }
+            ),
             _ => format!(
                 "Mean {sig}-quantile of the test returns across seeds with its 95% bootstrap \
                  interval (the `quantile` column) vs the test model ({}); points are dodged \
@@ -734,6 +1136,15 @@ pub fn report_md(
         ("fig-tail", "Lower tail of the test returns"),
         ("fig-training", "Training curves"),
         ("fig-vs-model", "Tail quantile vs test model"),
+        ("fig-axis", "Tail statistics vs a grid axis"),
+        (
+            "fig-heatmap-quantile",
+            "Paired Δ of the tail quantile vs β = 0",
+        ),
+        (
+            "fig-heatmap-ce",
+            "Paired Δ of the certainty equivalent vs β = 0",
+        ),
     ];
     for (kind, title) in titles {
         let these: Vec<&FigureFile> = figs.iter().filter(|f| f.kind == kind).collect();

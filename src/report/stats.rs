@@ -458,7 +458,10 @@ pub fn paired_diff_ci(a: &[f64], b: &[f64], reps: usize, level: f64, seed: u64) 
 pub fn paired_diff_ci_p(a: &[f64], b: &[f64], reps: usize, level: f64, seed: u64) -> (Ci, f64) {
     let ci = paired_diff_ci(a, b, reps, level, seed);
     let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
-    (ci, bootstrap_p_value(&bootstrap_distribution(&d, mean, reps, seed)))
+    (
+        ci,
+        bootstrap_p_value(&bootstrap_distribution(&d, mean, reps, seed)),
+    )
 }
 
 /// Per-pair improvement score: 1 if `a > b`, ½ if `a == b`, 0 if `a < b`,
@@ -785,7 +788,6 @@ mod tests {
             }
         );
     }
-
 
     #[test]
     fn certainty_equivalent_hand_computed() {

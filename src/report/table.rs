@@ -34,72 +34,113 @@ impl Kind {
     }
 }
 
-/// A per-run statistic.
-#[derive(Debug, Clone, Copy)]
-pub struct Stat {
-    /// Column prefix in summary.csv / summary.json and table heading.
-    pub key: &'static str,
-    pub kind: Kind,
+/// What a per-run statistic computes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StatFn {
+    Quantile,
+    Cvar,
+    Mean,
+    Median,
+    Iqm,
+    CountBelow,
+    FracBelow,
+    MovingQuantileMean,
+    /// Certainty equivalent at the run's own β (mean for β = 0).
+    CeOwn,
+    /// Certainty equivalent at a fixed evaluation β (`--ce-beta`).
+    CeAt(f64),
+    Variance,
+    Std,
 }
 
-/// The statistics, in table order.
-pub const STATS: [Stat; 8] = [
-    Stat {
-        key: "quantile",
-        kind: Kind::Return,
-    },
-    Stat {
-        key: "cvar",
-        kind: Kind::Return,
-    },
-    Stat {
-        key: "mean",
-        kind: Kind::Return,
-    },
-    Stat {
-        key: "median",
-        kind: Kind::Return,
-    },
-    Stat {
-        key: "iqm",
-        kind: Kind::Return,
-    },
-    Stat {
-        key: "count_below",
-        kind: Kind::Return,
-    },
-    Stat {
-        key: "frac_below",
-        kind: Kind::Fraction,
-    },
-    Stat {
-        key: "moving_quantile_mean",
-        kind: Kind::Return,
-    },
-];
+/// A per-run statistic.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stat {
+    /// Column prefix in summary.csv / summary.json and table heading.
+    pub key: String,
+    pub kind: Kind,
+    pub what: StatFn,
+}
 
-/// Number of statistics.
-pub const N_STATS: usize = STATS.len();
-/// Index of the σ-quantile in [`STATS`].
+/// The statistics, in table order: the eight order / location statistics
+/// (fixed positions, [`QUANTILE`] first), `ce` (own β), one `ce_{b}` per
+/// `--ce-beta` value `b`, `variance`, `std`.
+pub fn stat_list(opts: &ReportOptions) -> Vec<Stat> {
+    use StatFn::*;
+    let mut v: Vec<Stat> = [
+        ("quantile", Quantile),
+        ("cvar", Cvar),
+        ("mean", Mean),
+        ("median", Median),
+        ("iqm", Iqm),
+        ("count_below", CountBelow),
+        ("frac_below", FracBelow),
+        ("moving_quantile_mean", MovingQuantileMean),
+        ("ce", CeOwn),
+    ]
+    .into_iter()
+    .map(|(k, what)| Stat {
+        key: k.to_string(),
+        kind: if what == FracBelow {
+            Kind::Fraction
+        } else {
+            Kind::Return
+        },
+        what,
+    })
+    .collect();
+    for &b in &opts.ce_betas {
+        v.push(Stat {
+            key: format!("ce_{}", fmt_plain(b)),
+            kind: Kind::Return,
+            what: CeAt(b),
+        });
+    }
+    for (k, what) in [("variance", Variance), ("std", Std)] {
+        v.push(Stat {
+            key: k.into(),
+            kind: Kind::Return,
+            what,
+        });
+    }
+    v
+}
+
+/// Index of the σ-quantile in [`stat_list`].
 pub const QUANTILE: usize = 0;
 
-/// Human description of statistic `i` for headings.
-pub fn describe(i: usize, opts: &ReportOptions) -> String {
+/// Index of a statistic by its key.
+pub fn stat_index(stats: &[Stat], key: &str) -> Option<usize> {
+    stats.iter().position(|s| s.key == key)
+}
+
+/// Human description of a statistic for headings.
+pub fn describe(st: &Stat, opts: &ReportOptions) -> String {
     let s = opts.sigma;
     let t = fmt_plain(opts.threshold);
-    match STATS[i].key {
-        "quantile" => format!("{s}-quantile of the run's test returns"),
-        "cvar" => format!("CVaR_{s}: mean of the run's worst ceil({s}·n) test returns"),
-        "mean" => "mean test return".to_string(),
-        "median" => "median test return".to_string(),
-        "iqm" => "interquartile mean of the test returns".to_string(),
-        "count_below" => format!("number of test episodes with return < {t}"),
-        "frac_below" => format!("fraction of test episodes with return < {t}"),
-        "moving_quantile_mean" => format!(
+    match st.what {
+        StatFn::Quantile => format!("{s}-quantile of the run's test returns"),
+        StatFn::Cvar => format!("CVaR_{s}: mean of the run's worst ceil({s}·n) test returns"),
+        StatFn::Mean => "mean test return".to_string(),
+        StatFn::Median => "median test return".to_string(),
+        StatFn::Iqm => "interquartile mean of the test returns".to_string(),
+        StatFn::CountBelow => format!("number of test episodes with return < {t}"),
+        StatFn::FracBelow => format!("fraction of test episodes with return < {t}"),
+        StatFn::MovingQuantileMean => format!(
             "mean over the moving-window {s}-quantile curve (window {})",
             opts.window
         ),
-        _ => unreachable!(),
+        StatFn::CeOwn => "certainty equivalent CE_β = (1/β)·log mean e^{βR} of the test \
+                          returns at the run's own β (mean for β = 0)"
+            .to_string(),
+        StatFn::CeAt(b) => format!(
+            "certainty equivalent CE_{{{}}} = (1/β)·log mean e^{{βR}} of the test returns at \
+             the evaluation β = {} (the same criterion for every agent)",
+            fmt_plain(b),
+            fmt_plain(b)
+        ),
+        StatFn::Variance => "variance of the test returns (n − 1 denominator)".to_string(),
+        StatFn::Std => "standard deviation of the test returns (sqrt of variance)".to_string(),
     }
 }
 
@@ -108,19 +149,33 @@ pub fn fmt_plain(v: f64) -> String {
     format!("{}", normalize_zero(v))
 }
 
-/// The statistics of one run under one model.
-pub fn run_stats(returns: &[f64], opts: &ReportOptions) -> ([f64; N_STATS], Vec<f64>) {
+/// The statistics of one run under one model, in `stats` order; `own_beta`
+/// is the run's β (for `ce`). Also returns the moving-quantile curve.
+pub fn run_stats(
+    returns: &[f64],
+    own_beta: f64,
+    stats_list: &[Stat],
+    opts: &ReportOptions,
+) -> (Vec<f64>, Vec<f64>) {
     let moving = stats::moving_quantile(returns, opts.window, opts.sigma);
-    let v = [
-        stats::sigma_quantile(returns, opts.sigma),
-        stats::cvar(returns, opts.sigma),
-        stats::mean(returns),
-        stats::median(returns),
-        stats::iqm(returns),
-        stats::count_below(returns, opts.threshold) as f64,
-        stats::fraction_below(returns, opts.threshold),
-        stats::mean(&moving),
-    ];
+    let var = stats::variance(returns);
+    let v = stats_list
+        .iter()
+        .map(|st| match st.what {
+            StatFn::Quantile => stats::sigma_quantile(returns, opts.sigma),
+            StatFn::Cvar => stats::cvar(returns, opts.sigma),
+            StatFn::Mean => stats::mean(returns),
+            StatFn::Median => stats::median(returns),
+            StatFn::Iqm => stats::iqm(returns),
+            StatFn::CountBelow => stats::count_below(returns, opts.threshold) as f64,
+            StatFn::FracBelow => stats::fraction_below(returns, opts.threshold),
+            StatFn::MovingQuantileMean => stats::mean(&moving),
+            StatFn::CeOwn => stats::certainty_equivalent(returns, own_beta),
+            StatFn::CeAt(b) => stats::certainty_equivalent(returns, b),
+            StatFn::Variance => var,
+            StatFn::Std => var.sqrt(),
+        })
+        .collect();
     (v, moving)
 }
 
@@ -135,19 +190,29 @@ pub struct GroupKey {
 /// One run in a group.
 #[derive(Debug, Clone)]
 pub struct Member {
-    /// Index into [`Dataset::runs`].
-    pub run: usize,
-    /// Index into that run's `test` vector.
+    /// Index into [`Dataset::runs`]; `None` for a diverged run scored as
+    /// the worst outcome (`--diverged worst`).
+    pub run: Option<usize>,
+    /// Index into that run's `test` vector (0 for a diverged stand-in).
     pub test: usize,
+    pub run_id: u64,
     /// Values of the non-grouping axes (grid order): the pairing key.
     pub pair_key: Vec<AxisValue>,
     /// The run's `seed` axis value.
     pub seed: AxisValue,
-    pub stats: [f64; N_STATS],
+    /// In [`stat_list`] order.
+    pub stats: Vec<f64>,
     /// Number of test episodes of the run under this model.
     pub n: usize,
     /// Moving-window σ-quantile curve.
     pub moving: Vec<f64>,
+}
+
+impl Member {
+    /// Whether this member stands in for a diverged run.
+    pub fn is_diverged(&self) -> bool {
+        self.run.is_none()
+    }
 }
 
 /// A group of runs with its members' statistics.
@@ -175,10 +240,31 @@ pub struct Grouping {
     pub beta_pos: Option<usize>,
 }
 
-/// Resolve `--by` against the dataset's axes.
-pub fn grouping(ds: &Dataset, by: &[String]) -> Result<Grouping> {
+/// Resolve `--by` (and `--x`, which joins the grouping axes first when
+/// `--by` does not list it) against the dataset's axes.
+pub fn grouping(ds: &Dataset, by: &[String], x: Option<&str>) -> Result<Grouping> {
     let mut axes: Vec<String> = Vec::new();
     let mut force_model = false;
+    if let Some(x) = x {
+        if !ds.axes.iter().any(|a| a == x) || x == "seed" {
+            bail!(
+                "unknown axis `{x}` in --x: the dataset's axes are {}",
+                ds.axes
+                    .iter()
+                    .filter(|a| *a != "seed")
+                    .map(|a| format!("`{a}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+        let i = ds.axes.iter().position(|a| a == x).unwrap();
+        if let Some(r) = ds.runs.iter().find(|r| r.axes[i].as_f64().is_none()) {
+            bail!("--x {x}: the axis is not numeric (value `{}`)", r.axes[i]);
+        }
+        if !by.is_empty() && !by.iter().any(|a| a == x) {
+            axes.push(x.to_string());
+        }
+    }
     if by.is_empty() {
         axes = ds.axes.iter().filter(|a| *a != "seed").cloned().collect();
     } else {
@@ -254,8 +340,33 @@ fn group_label(g: &Grouping, key: &GroupKey) -> String {
     }
 }
 
+/// The β of a run: its `beta` axis value, else the grid's base β (from
+/// `rsem.config`), else NaN (then `ce` is NA).
+fn own_beta(ds: &Dataset, axes: &[AxisValue]) -> f64 {
+    if let Some(i) = ds.axes.iter().position(|a| a == "beta") {
+        return axes[i].as_f64().unwrap_or(f64::NAN);
+    }
+    ds.config
+        .as_ref()
+        .and_then(|c| c.get("base").and_then(|b| b.get("beta")).or(c.get("beta")))
+        .and_then(|v| v.as_f64())
+        .unwrap_or(f64::NAN)
+}
+
 /// Build the groups (sorted by key) and compute every member's statistics.
-pub fn build_groups(ds: &Dataset, g: &Grouping, opts: &ReportOptions) -> Vec<Group> {
+///
+/// With `worst = Some(w)` (`--diverged worst`), every diverged run with
+/// known axis values enters its group as a member whose test returns are
+/// `w` on every test episode, under every test model; the number of test
+/// episodes is the largest of any used run under that model. With `None`
+/// (`--diverged drop`) diverged runs are only counted.
+pub fn build_groups(
+    ds: &Dataset,
+    g: &Grouping,
+    opts: &ReportOptions,
+    stats_list: &[Stat],
+    worst: Option<f64>,
+) -> Vec<Group> {
     let seed_idx = ds.axes.iter().position(|a| a == "seed").unwrap();
     let pair_idx: Vec<usize> = (0..ds.axes.len())
         .filter(|i| !g.axis_idx.contains(i))
@@ -264,15 +375,19 @@ pub fn build_groups(ds: &Dataset, g: &Grouping, opts: &ReportOptions) -> Vec<Gro
         g.axis_idx.iter().map(|&i| axes[i].clone()).collect()
     };
 
-    // (run, test index) work items per group.
-    let mut items: BTreeMap<GroupKey, Vec<(usize, usize)>> = BTreeMap::new();
+    // Work items per group: (Some(run), test index) or (None, diverged index, model).
+    type Item = (Option<usize>, usize, u32);
+    let mut items: BTreeMap<GroupKey, Vec<Item>> = BTreeMap::new();
+    let mut n_test: BTreeMap<u32, usize> = BTreeMap::new();
     for (ri, run) in ds.runs.iter().enumerate() {
-        for (ti, (m, _)) in run.test.iter().enumerate() {
+        for (ti, (m, xs)) in run.test.iter().enumerate() {
             let key = GroupKey {
                 axes: key_axes(&run.axes),
                 model: g.by_model.then_some(*m),
             };
-            items.entry(key).or_default().push((ri, ti));
+            items.entry(key).or_default().push((Some(ri), ti, *m));
+            let e = n_test.entry(*m).or_default();
+            *e = (*e).max(xs.len());
         }
     }
     // Groups that only have diverged runs still get a row.
@@ -282,9 +397,21 @@ pub fn build_groups(ds: &Dataset, g: &Grouping, opts: &ReportOptions) -> Vec<Gro
         vec![None]
     };
     let mut diverged: HashMap<Vec<AxisValue>, usize> = HashMap::new();
-    for d in &ds.diverged {
+    for (di, d) in ds.diverged.iter().enumerate() {
         if let Some(ax) = &d.axes {
             *diverged.entry(key_axes(ax)).or_default() += 1;
+            if worst.is_some() {
+                for m in &ds.models {
+                    if n_test.get(&m.index).copied().unwrap_or(0) == 0 {
+                        continue;
+                    }
+                    let key = GroupKey {
+                        axes: key_axes(ax),
+                        model: g.by_model.then_some(m.index),
+                    };
+                    items.entry(key).or_default().push((None, di, m.index));
+                }
+            }
         }
     }
     for k in diverged.keys() {
@@ -303,26 +430,34 @@ pub fn build_groups(ds: &Dataset, g: &Grouping, opts: &ReportOptions) -> Vec<Gro
         .map(|(key, work)| {
             let mut members: Vec<Member> = work
                 .par_iter()
-                .map(|&(ri, ti)| {
-                    let run = &ds.runs[ri];
-                    let xs: Vec<f64> = run.test[ti].1.iter().map(|&v| f64::from(v)).collect();
-                    let (st, moving) = run_stats(&xs, opts);
+                .map(|&(ri, ti, m)| {
+                    let (axes, run_id, xs) = match ri {
+                        Some(ri) => {
+                            let run = &ds.runs[ri];
+                            let xs: Vec<f64> =
+                                run.test[ti].1.iter().map(|&v| f64::from(v)).collect();
+                            (&run.axes, run.run_id, xs)
+                        }
+                        None => {
+                            let d = &ds.diverged[ti];
+                            let n = n_test[&m];
+                            (d.axes.as_ref().unwrap(), d.run_id, vec![worst.unwrap(); n])
+                        }
+                    };
+                    let (st, moving) = run_stats(&xs, own_beta(ds, axes), stats_list, opts);
                     Member {
                         run: ri,
-                        test: ti,
-                        pair_key: pair_idx.iter().map(|&i| run.axes[i].clone()).collect(),
-                        seed: run.axes[seed_idx].clone(),
+                        test: if ri.is_some() { ti } else { 0 },
+                        run_id,
+                        pair_key: pair_idx.iter().map(|&i| axes[i].clone()).collect(),
+                        seed: axes[seed_idx].clone(),
                         stats: st,
                         n: xs.len(),
                         moving,
                     }
                 })
                 .collect();
-            members.sort_by(|a, b| {
-                a.pair_key
-                    .cmp(&b.pair_key)
-                    .then(ds.runs[a.run].run_id.cmp(&ds.runs[b.run].run_id))
-            });
+            members.sort_by(|a, b| a.pair_key.cmp(&b.pair_key).then(a.run_id.cmp(&b.run_id)));
             let model = key
                 .model
                 .and_then(|m| ds.models.iter().find(|x| x.index == m).copied());
@@ -344,13 +479,14 @@ pub struct GroupRow {
     pub label: String,
     pub model: Option<ModelInfo>,
     /// Number of runs (resampling units; one per seed with the default
-    /// grouping).
+    /// grouping), diverged stand-ins included under `--diverged worst`.
     pub n_seeds: usize,
     pub n_diverged: usize,
     /// Smallest number of test episodes of a run in the group.
     pub n_test_episodes: usize,
-    /// Mean over seeds of each statistic, with its bootstrap CI.
-    pub stats: [Ci; N_STATS],
+    /// Mean over seeds of each statistic ([`stat_list`] order), with its
+    /// bootstrap CI.
+    pub stats: Vec<Ci>,
     /// Paired comparison with β = 0, if this group has a β = 0 counterpart.
     pub paired: Paired,
 }
@@ -368,8 +504,13 @@ pub enum Paired {
     /// Δ = stat(β) − stat(β = 0) on common seeds, and P(q_β > q_0).
     Diff {
         n_pairs: usize,
-        /// Per statistic, in [`STATS`] order (boxed to keep the enum small).
-        diff: Box<[Ci; N_STATS]>,
+        /// Per statistic, in [`stat_list`] order.
+        diff: Vec<Ci>,
+        /// Two-sided bootstrap p-value of Δ = 0 per statistic.
+        p: Vec<f64>,
+        /// Holm-adjusted `p` over the table's comparisons (all `Diff` rows
+        /// of the same statistic).
+        p_holm: Vec<f64>,
         p_improve: Ci,
     },
 }
@@ -378,9 +519,14 @@ fn is_beta_zero(v: &AxisValue) -> bool {
     v.as_f64() == Some(0.0)
 }
 
-/// Aggregate the groups: across-seed means with bootstrap CIs and paired
-/// comparisons with β = 0.
-pub fn aggregate(groups: &[Group], g: &Grouping, opts: &ReportOptions) -> Vec<GroupRow> {
+/// Aggregate the groups: across-seed means with bootstrap CIs, paired
+/// comparisons with β = 0, and Holm-adjusted p-values per statistic.
+pub fn aggregate(
+    groups: &[Group],
+    g: &Grouping,
+    opts: &ReportOptions,
+    n_stats: usize,
+) -> Vec<GroupRow> {
     let index: HashMap<&GroupKey, usize> = groups
         .iter()
         .enumerate()
@@ -389,14 +535,16 @@ pub fn aggregate(groups: &[Group], g: &Grouping, opts: &ReportOptions) -> Vec<Gr
     let any_zero = g
         .beta_pos
         .is_some_and(|p| groups.iter().any(|x| is_beta_zero(&x.key.axes[p])));
-    groups
+    let mut rows: Vec<GroupRow> = groups
         .par_iter()
         .map(|grp| {
             let seed = derive_seed(opts.bootstrap_seed, &grp.label);
-            let stats_ci: [Ci; N_STATS] = std::array::from_fn(|s| {
-                let vals: Vec<f64> = grp.members.iter().map(|m| m.stats[s]).collect();
-                stats::bootstrap_ci(&vals, stats::mean, opts.bootstrap_reps, LEVEL, seed)
-            });
+            let stats_ci: Vec<Ci> = (0..n_stats)
+                .map(|s| {
+                    let vals: Vec<f64> = grp.members.iter().map(|m| m.stats[s]).collect();
+                    stats::bootstrap_ci(&vals, stats::mean, opts.bootstrap_reps, LEVEL, seed)
+                })
+                .collect();
             let paired = match g.beta_pos {
                 Some(p) if any_zero => {
                     if is_beta_zero(&grp.key.axes[p]) {
@@ -405,7 +553,7 @@ pub fn aggregate(groups: &[Group], g: &Grouping, opts: &ReportOptions) -> Vec<Gr
                         let mut rkey = grp.key.clone();
                         rkey.axes[p] = AxisValue::Float(0.0);
                         match index.get(&rkey).map(|&i| &groups[i]) {
-                            Some(reference) => pair(grp, reference, opts),
+                            Some(reference) => pair(grp, reference, opts, n_stats),
                             None => Paired::Unmatched,
                         }
                     }
@@ -423,12 +571,27 @@ pub fn aggregate(groups: &[Group], g: &Grouping, opts: &ReportOptions) -> Vec<Gr
                 paired,
             }
         })
-        .collect()
+        .collect();
+    for s in 0..n_stats {
+        let ps: Vec<f64> = rows
+            .iter()
+            .map(|r| match &r.paired {
+                Paired::Diff { p, .. } => p[s],
+                _ => f64::NAN,
+            })
+            .collect();
+        for (r, h) in rows.iter_mut().zip(stats::holm(&ps)) {
+            if let Paired::Diff { p_holm, .. } = &mut r.paired {
+                p_holm[s] = h;
+            }
+        }
+    }
+    rows
 }
 
 /// Pair the members of `grp` and `reference` by their pairing key (seed
 /// and any non-grouping axes).
-fn pair(grp: &Group, reference: &Group, opts: &ReportOptions) -> Paired {
+fn pair(grp: &Group, reference: &Group, opts: &ReportOptions, n_stats: usize) -> Paired {
     let mut by_key: HashMap<&[AxisValue], Vec<&Member>> = HashMap::new();
     for m in &reference.members {
         by_key.entry(&m.pair_key).or_default().push(m);
@@ -448,18 +611,48 @@ fn pair(grp: &Group, reference: &Group, opts: &ReportOptions) -> Paired {
         return Paired::Unmatched;
     }
     let seed = derive_seed(opts.bootstrap_seed, &format!("{} | paired", grp.label));
-    let diff: [Ci; N_STATS] = std::array::from_fn(|s| {
-        let a: Vec<f64> = pairs.iter().map(|p| p.0.stats[s]).collect();
-        let b: Vec<f64> = pairs.iter().map(|p| p.1.stats[s]).collect();
-        stats::paired_diff_ci(&a, &b, opts.bootstrap_reps, LEVEL, seed)
-    });
+    let (diff, p): (Vec<Ci>, Vec<f64>) = (0..n_stats)
+        .map(|s| {
+            let a: Vec<f64> = pairs.iter().map(|p| p.0.stats[s]).collect();
+            let b: Vec<f64> = pairs.iter().map(|p| p.1.stats[s]).collect();
+            stats::paired_diff_ci_p(&a, &b, opts.bootstrap_reps, LEVEL, seed)
+        })
+        .unzip();
     let a: Vec<f64> = pairs.iter().map(|p| p.0.stats[QUANTILE]).collect();
     let b: Vec<f64> = pairs.iter().map(|p| p.1.stats[QUANTILE]).collect();
     Paired::Diff {
         n_pairs: pairs.len(),
-        diff: Box::new(diff),
+        diff,
+        p_holm: vec![f64::NAN; p.len()],
+        p,
         p_improve: stats::prob_improvement_ci(&a, &b, opts.bootstrap_reps, LEVEL, seed),
     }
+}
+
+/// Multiple-comparison summary of one statistic's paired column: how many
+/// of the `m` comparisons have a CI that excludes 0, how many a 95% CI
+/// would exclude by chance if no β had an effect (`0.05·m`), and how many
+/// have a Holm-adjusted p below 0.05.
+pub fn multiplicity(rows: &[GroupRow], s: usize) -> (usize, usize, f64, usize) {
+    let mut m = 0;
+    let mut excl = 0;
+    let mut holm_sig = 0;
+    for r in rows {
+        if let Paired::Diff { diff, p_holm, .. } = &r.paired {
+            let c = &diff[s];
+            if c.lo.is_nan() || c.hi.is_nan() {
+                continue;
+            }
+            m += 1;
+            if c.lo > 0.0 || c.hi < 0.0 {
+                excl += 1;
+            }
+            if p_holm[s] < 1.0 - LEVEL {
+                holm_sig += 1;
+            }
+        }
+    }
+    (m, excl, (1.0 - LEVEL) * m as f64, holm_sig)
 }
 
 // ---------------------------------------------------------------------------
@@ -522,7 +715,12 @@ fn md_align(n_left: usize, n: usize) -> String {
 
 /// The printed tables (Markdown pipe tables; also embedded in report.md and
 /// printed to stdout). The format is documented in [`crate::report`].
-pub fn render_tables(rows: &[GroupRow], g: &Grouping, opts: &ReportOptions) -> String {
+pub fn render_tables(
+    rows: &[GroupRow],
+    g: &Grouping,
+    opts: &ReportOptions,
+    stats_list: &[Stat],
+) -> String {
     let mut out = String::new();
     let keys = key_headers(g);
     let paired = has_paired(rows);
@@ -552,7 +750,7 @@ pub fn render_tables(rows: &[GroupRow], g: &Grouping, opts: &ReportOptions) -> S
         out.push_str(&md_row(&c));
     }
 
-    for (s, stat) in STATS.iter().enumerate() {
+    for (s, stat) in stats_list.iter().enumerate() {
         let d = stat.kind.decimals();
         let _ = writeln!(out);
         let _ = writeln!(out, "### {}", stat.key);
@@ -560,15 +758,17 @@ pub fn render_tables(rows: &[GroupRow], g: &Grouping, opts: &ReportOptions) -> S
         let _ = writeln!(
             out,
             "{}; mean over seeds [{}% CI].",
-            describe(s, opts),
+            describe(stat, opts),
             LEVEL * 100.0
         );
         let _ = writeln!(out);
         let mut h = keys.clone();
         h.push("n_seeds".into());
-        h.push(stat.key.into());
+        h.push("n_diverged".into());
+        h.push(stat.key.clone());
         if paired {
             h.push("diff_vs_beta0".into());
+            h.push("p_holm".into());
             if s == QUANTILE {
                 h.push("p_improve".into());
             }
@@ -578,13 +778,18 @@ pub fn render_tables(rows: &[GroupRow], g: &Grouping, opts: &ReportOptions) -> S
         for r in rows {
             let mut c = key_cells(g, r);
             c.push(r.n_seeds.to_string());
+            c.push(r.n_diverged.to_string());
             c.push(fmt_ci(&r.stats[s], d));
             if paired {
                 match &r.paired {
                     Paired::Diff {
-                        diff, p_improve, ..
+                        diff,
+                        p_holm,
+                        p_improve,
+                        ..
                     } => {
                         c.push(fmt_ci(&diff[s], d));
+                        c.push(fmt_fixed(p_holm[s], 3));
                         if s == QUANTILE {
                             c.push(fmt_ci(p_improve, 3));
                         }
@@ -596,6 +801,7 @@ pub fn render_tables(rows: &[GroupRow], g: &Grouping, opts: &ReportOptions) -> S
                             "NA"
                         };
                         c.push(t.into());
+                        c.push(t.into());
                         if s == QUANTILE {
                             c.push(t.into());
                         }
@@ -603,6 +809,16 @@ pub fn render_tables(rows: &[GroupRow], g: &Grouping, opts: &ReportOptions) -> S
                 }
             }
             out.push_str(&md_row(&c));
+        }
+        if paired {
+            let (m, excl, chance, holm_sig) = multiplicity(rows, s);
+            let _ = writeln!(out);
+            let _ = writeln!(
+                out,
+                "Multiple comparisons: {excl} of {m} paired {}% CIs exclude 0 (about {chance:.1} \
+                 would by chance if β had no effect); {holm_sig} with Holm-adjusted p < 0.05.",
+                LEVEL * 100.0
+            );
         }
     }
     out
@@ -626,7 +842,7 @@ fn csv_field(s: &str) -> String {
 }
 
 /// Column names of summary.csv (and keys of each summary.json row).
-pub fn summary_columns(g: &Grouping, paired: bool) -> Vec<String> {
+pub fn summary_columns(g: &Grouping, paired: bool, stats_list: &[Stat]) -> Vec<String> {
     let mut cols = g.axes.clone();
     if g.by_model {
         cols.push("model".into());
@@ -635,15 +851,15 @@ pub fn summary_columns(g: &Grouping, paired: bool) -> Vec<String> {
         }
     }
     cols.extend(["n_seeds", "n_diverged", "n_test_episodes"].map(String::from));
-    for st in STATS {
+    for st in stats_list {
         for suf in ["mean", "lo", "hi"] {
             cols.push(format!("{}_{suf}", st.key));
         }
     }
     if paired {
         cols.push("n_pairs".into());
-        for st in STATS {
-            for suf in ["diff_mean", "diff_lo", "diff_hi"] {
+        for st in stats_list {
+            for suf in ["diff_mean", "diff_lo", "diff_hi", "diff_p", "diff_p_holm"] {
                 cols.push(format!("{}_{suf}", st.key));
             }
         }
@@ -683,11 +899,19 @@ fn summary_cells(r: &GroupRow, g: &Grouping, paired: bool) -> Vec<Cell> {
             Paired::Diff {
                 n_pairs,
                 diff,
+                p,
+                p_holm,
                 p_improve,
             } => {
                 c.push(Cell::Int(*n_pairs));
-                for ci in diff.iter() {
-                    c.extend([Cell::Num(ci.point), Cell::Num(ci.lo), Cell::Num(ci.hi)]);
+                for ((ci, pv), ph) in diff.iter().zip(p).zip(p_holm) {
+                    c.extend([
+                        Cell::Num(ci.point),
+                        Cell::Num(ci.lo),
+                        Cell::Num(ci.hi),
+                        Cell::Num(*pv),
+                        Cell::Num(*ph),
+                    ]);
                 }
                 c.extend([
                     Cell::Num(p_improve.point),
@@ -695,16 +919,19 @@ fn summary_cells(r: &GroupRow, g: &Grouping, paired: bool) -> Vec<Cell> {
                     Cell::Num(p_improve.hi),
                 ]);
             }
-            _ => c.extend(std::iter::repeat_n(Cell::Missing, 1 + 3 * N_STATS + 3)),
+            _ => c.extend(std::iter::repeat_n(
+                Cell::Missing,
+                1 + 5 * r.stats.len() + 3,
+            )),
         }
     }
     c
 }
 
 /// summary.csv: header + one line per group, full precision.
-pub fn summary_csv(rows: &[GroupRow], g: &Grouping) -> String {
+pub fn summary_csv(rows: &[GroupRow], g: &Grouping, stats_list: &[Stat]) -> String {
     let paired = has_paired(rows);
-    let mut out = summary_columns(g, paired).join(",");
+    let mut out = summary_columns(g, paired, stats_list).join(",");
     out.push('\n');
     for r in rows {
         let line: Vec<String> = summary_cells(r, g, paired)
@@ -724,9 +951,9 @@ pub fn summary_csv(rows: &[GroupRow], g: &Grouping) -> String {
 
 /// The rows of summary.json: objects with the summary.csv columns as keys,
 /// in column order (NaN / missing → `null`), serialised one per line.
-pub fn summary_json_rows(rows: &[GroupRow], g: &Grouping) -> Vec<String> {
+pub fn summary_json_rows(rows: &[GroupRow], g: &Grouping, stats_list: &[Stat]) -> Vec<String> {
     let paired = has_paired(rows);
-    let cols = summary_columns(g, paired);
+    let cols = summary_columns(g, paired, stats_list);
     rows.iter()
         .map(|r| {
             let fields: Vec<String> = cols
@@ -788,7 +1015,8 @@ mod tests {
             ..ReportOptions::default()
         };
         let xs: Vec<f64> = (1..=20).map(f64::from).collect();
-        let (v, moving) = run_stats(&xs, &opts);
+        let list = stat_list(&opts);
+        let (v, moving) = run_stats(&xs, 0.5, &list, &opts);
         assert_eq!(v[QUANTILE], 2.0); // floor(0.05·20)+1 = 2nd smallest
         assert_eq!(v[1], 1.0); // worst ceil(1) = 1 value
         assert_eq!(v[2], 10.5);
@@ -802,5 +1030,16 @@ mod tests {
             v[7],
             stats::mean(&(1..=16).map(f64::from).collect::<Vec<_>>())
         );
+        // ce (own β = 0.5), ce_-0.01, ce_0.01, variance, std.
+        let keys: Vec<&str> = list.iter().map(|s| s.key.as_str()).collect();
+        assert_eq!(
+            &keys[8..],
+            &["ce", "ce_-0.01", "ce_0.01", "variance", "std"]
+        );
+        assert_eq!(v[8], stats::certainty_equivalent(&xs, 0.5));
+        assert_eq!(v[9], stats::certainty_equivalent(&xs, -0.01));
+        assert_eq!(v[10], stats::certainty_equivalent(&xs, 0.01));
+        assert_eq!(v[11], 35.0); // var(1..=20, ddof=1) = 20·21/12
+        assert_eq!(v[12], 35f64.sqrt());
     }
 }
