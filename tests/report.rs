@@ -365,7 +365,7 @@ fn basic_dataset_matches_golden_files() {
     assert!((s.rows[1].stats[6].point - frac).abs() < 1e-12);
     // Printed table row for β = 0 carries the same number with 2 decimals.
     assert!(
-        s.table.contains(&format!("| 0 | 4 | {want:.2} [")),
+        s.table.contains(&format!("| 0 | 4 | 0 | {want:.2} [")),
         "{}",
         s.table
     );

@@ -777,6 +777,41 @@ pub fn symlog_inv(t: f64, c: f64) -> f64 {
     t.signum() * c * (10f64.powf(t.abs()) - 1.0)
 }
 
+/// An f64 axis whose ticks sit exactly at given values (the real β values of a sweep,
+/// the centres of heatmap cells). plotters' `WithKeyPoints` over `RangedCoordf64` has no
+/// `ValueFormatter`, so `configure_mesh` refuses it; this axis formats by `Debug` and every
+/// caller sets its own label formatter.
+struct KeyTicks {
+    inner: RangedCoordf64,
+    keys: Vec<f64>,
+}
+
+impl KeyTicks {
+    fn new(r: std::ops::Range<f64>, keys: Vec<f64>) -> Self {
+        KeyTicks {
+            inner: r.into(),
+            keys,
+        }
+    }
+}
+
+impl plotters::coord::ranged1d::Ranged for KeyTicks {
+    type FormatOption = plotters::coord::ranged1d::DefaultFormatting;
+    type ValueType = f64;
+
+    fn map(&self, value: &f64, limit: (i32, i32)) -> i32 {
+        self.inner.map(value, limit)
+    }
+
+    fn key_points<H: plotters::coord::ranged1d::KeyPointHint>(&self, _hint: H) -> Vec<f64> {
+        self.keys.clone()
+    }
+
+    fn range(&self) -> std::ops::Range<f64> {
+        self.inner.range()
+    }
+}
+
 /// One panel of [`fig_vs_axis`]: title, y label and its series.
 pub type AxisPanel = (String, String, Vec<ParamSeries>);
 
@@ -839,7 +874,7 @@ impl Figure for VsAxisFig<'_> {
                 .margin_right(24)
                 .x_label_area_size(46)
                 .y_label_area_size(70)
-                .build_cartesian_2d((xr.0..xr.1).with_key_points(keys), yr.0..yr.1)
+                .build_cartesian_2d(KeyTicks::new(xr.0..xr.1, keys), yr.0..yr.1)
                 .map_err(pe)?;
             let c = self.symlog;
             chart
@@ -1006,8 +1041,8 @@ impl Figure for HeatmapFig<'_> {
             .x_label_area_size(52)
             .y_label_area_size(90)
             .build_cartesian_2d(
-                (0.0..nx as f64).with_key_points(xk),
-                (0.0..ny as f64).with_key_points(yk),
+                KeyTicks::new(0.0..nx as f64, xk),
+                KeyTicks::new(0.0..ny as f64, yk),
             )
             .map_err(pe)?;
         let xl = self.xlabels;

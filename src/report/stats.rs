@@ -267,16 +267,21 @@ pub fn holm(p: &[f64]) -> Vec<f64> {
 }
 
 /// Two-sided bootstrap p-value of "the mean is 0" from a bootstrap
-/// distribution of the mean: `2·min(P(Δ* ≤ 0), P(Δ* ≥ 0))`, capped at 1.
-/// NaN for an empty distribution or one with a NaN.
+/// distribution of the mean: `2·(1 + k)/(B + 1)`, capped at 1, where `B` is the
+/// number of replicates and `k = min(#{Δ* ≤ 0}, #{Δ* ≥ 0})`. The `+1`s
+/// (Davison & Hinkley 1997, eq. 4.11) count the observed sample among the
+/// replicates, so the p-value is never 0: with `B` replicates nothing smaller
+/// than `2/(B + 1)` can be resolved, and a bare `k/B` of 0 would overstate the
+/// evidence (especially with few seeds). NaN for an empty distribution or one
+/// with a NaN.
 pub fn bootstrap_p_value(dist: &[f64]) -> f64 {
     if dist.is_empty() || has_nan(dist) {
         return f64::NAN;
     }
-    let n = dist.len() as f64;
-    let le = dist.iter().filter(|&&d| d <= 0.0).count() as f64 / n;
-    let ge = dist.iter().filter(|&&d| d >= 0.0).count() as f64 / n;
-    (2.0 * le.min(ge)).min(1.0)
+    let le = dist.iter().filter(|&&d| d <= 0.0).count();
+    let ge = dist.iter().filter(|&&d| d >= 0.0).count();
+    let k = le.min(ge) as f64;
+    (2.0 * (1.0 + k) / (dist.len() as f64 + 1.0)).min(1.0)
 }
 
 /// Quantile with numpy's default (`method="linear"`) interpolation:
@@ -889,8 +894,10 @@ mod tests {
 
     #[test]
     fn bootstrap_p_values() {
-        assert_eq!(bootstrap_p_value(&[1.0, 2.0, 3.0, 4.0]), 0.0);
-        assert_eq!(bootstrap_p_value(&[-1.0, 2.0, 3.0, 4.0]), 0.5);
+        // B = 4: k = 0 → 2·1/5; k = 1 → 2·2/5; never 0.
+        assert_eq!(bootstrap_p_value(&[1.0, 2.0, 3.0, 4.0]), 0.4);
+        assert_eq!(bootstrap_p_value(&[-1.0, 2.0, 3.0, 4.0]), 0.8);
+        assert_eq!(bootstrap_p_value(&[-1.0, -2.0, 3.0, 4.0]), 1.0);
         assert_eq!(bootstrap_p_value(&[0.0, 0.0]), 1.0);
         assert!(bootstrap_p_value(&[]).is_nan());
         // Same replicates as paired_diff_ci.
