@@ -120,8 +120,10 @@ fn keep(s: &ReportSummary, name: &str) {
     }
 }
 
-fn check_figures(s: &ReportSummary, min_count: usize) {
-    assert!(s.figures.len() >= min_count, "{:?}", s.figures);
+/// Checks that exactly `count` figures were written (the number the code
+/// produces for this dataset), each a real PNG linked from report.md.
+fn check_figures(s: &ReportSummary, count: usize) {
+    assert_eq!(s.figures.len(), count, "{:?}", s.figures);
     let md = std::fs::read_to_string(&s.report_md).unwrap();
     for png in &s.figures {
         let bytes = std::fs::read(png).unwrap_or_else(|_| panic!("{} missing", png.display()));
@@ -812,7 +814,8 @@ fn reads_a_dataset_written_by_the_store() {
         Paired::Diff { n_pairs, .. } => assert_eq!(*n_pairs, 2),
         p => panic!("{p:?}"),
     }
-    check_figures(&s, 12);
+    // 12 per-group figures + 4 Δ heatmaps (quantile and CE × 2 baselines).
+    check_figures(&s, 16);
     // Default `--diverged worst`: the diverged run is a third member with
     // return 0 on every test episode (cart-pole's worst possible return).
     let w = run_report(&opts(&dir)).unwrap();
