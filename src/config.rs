@@ -8,8 +8,20 @@
 //! is trusted.
 
 use crate::cartpole::Physics;
-use crate::optim::{OptimizerKind, Schedule};
+use crate::env::EnvKind;
+use crate::optim::{OptimizerKind, Schedule, ScheduleUnit};
+use crate::risky_chain::Chain;
 use serde::{Deserialize, Serialize};
+
+/// Upper bounds on the sizes a run allocates and loops over (README, "Grid reference"):
+/// far above any study's needs, low enough that a typo is refused before it runs.
+pub const MAX_HIDDEN: u32 = 4096;
+pub const MAX_STEPS: u32 = 100_000;
+pub const MAX_TRAIN_EPISODES: u32 = 10_000_000;
+pub const MAX_TEST_EPISODES: u32 = 1_000_000;
+pub const MAX_M_STEPS: u32 = 10_000;
+/// Steps one E-step can hold (episodes_per_iter × max_steps), the trainer's batch memory.
+pub const MAX_BATCH_STEPS: u64 = 10_000_000;
 
 /// Which return weights each step in the E-step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -41,6 +53,8 @@ pub enum Baseline {
     BatchMean,
     /// (w − mean(w)) / (std(w) + ε) over the batch's steps (PyTorch's REINFORCE example).
     Standardize,
+    /// w_t − V_φ(s_t): a learned state-value baseline ([`crate::critic`]).
+    Critic,
 }
 
 /// Status of a finished run.
@@ -79,8 +93,11 @@ pub struct RunConfig {
     /// Initial step size α.
     pub lr: f64,
     pub schedule: Schedule,
-    /// The schedule's a (inverse) or per-step factor (exponential).
+    /// The schedule's a (inverse) or per-step factor (exponential). The default
+    /// `inverse` with a = 0.001 is ours, not the paper's or the authors' (see [`crate::optim`]).
     pub lr_decay: f64,
+    /// What the schedule's k and Adam's bias correction count (see [`crate::optim`]).
+    pub schedule_unit: ScheduleUnit,
     pub adam_beta1: f64,
     pub adam_beta2: f64,
     pub adam_eps: f64,
@@ -95,6 +112,19 @@ pub struct RunConfig {
     pub normalize: bool,
     pub reduce: Reduce,
     pub baseline: Baseline,
+    // The critic keys are left out of the serialised form at their defaults, so the
+    // resolved grid (`DIR/grid.yaml`) of a run that does not use them is what it was before
+    // they existed, and such datasets still resume.
+    /// H_c: hidden units of the critic V_φ (`baseline: critic` only).
+    #[serde(skip_serializing_if = "is_default_critic_hidden")]
+    pub critic_hidden: u32,
+    /// The critic's step size; `None` (key absent) means the run's `lr`
+    /// ([`RunConfig::effective_critic_lr`]). `baseline: critic` only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub critic_lr: Option<f64>,
+    /// Critic optimiser steps per EM iteration (`baseline: critic` only).
+    #[serde(skip_serializing_if = "is_default_critic_steps")]
+    pub critic_steps: u32,
     /// Physical model used for training.
     pub train_model: Physics,
     /// Test episodes per test model.
@@ -103,6 +133,17 @@ pub struct RunConfig {
     pub test_greedy: bool,
     /// Models each trained agent is tested under (never re-trained per model).
     pub test_models: Vec<Physics>,
+    /// Environment (key `env`). Left out of the serialised config while default, so the
+    /// resolved grids and pack keys of cart-pole datasets are what they were.
+    #[serde(skip_serializing_if = "is_default")]
+    pub env: EnvKind,
+    /// risky_chain's keys `chain_length`, `fall_prob`, `fall_penalty` (same rule).
+    #[serde(skip_serializing_if = "is_default")]
+    pub chain: Chain,
+}
+
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
 }
 
 impl Default for RunConfig {
@@ -117,6 +158,7 @@ impl Default for RunConfig {
             lr: 0.01,
             schedule: Schedule::Inverse,
             lr_decay: 0.001,
+            schedule_unit: ScheduleUnit::Iteration,
             adam_beta1: 0.9,
             adam_beta2: 0.999,
             adam_eps: 1e-8,
@@ -127,18 +169,36 @@ impl Default for RunConfig {
             normalize: false,
             reduce: Reduce::Sum,
             baseline: Baseline::None,
+            critic_hidden: 16,
+            critic_lr: None,
+            critic_steps: 1,
             train_model: Physics::default(),
             test_episodes: 500,
             test_greedy: false,
             test_models: vec![Physics::default()],
+            env: EnvKind::Cartpole,
+            chain: Chain::default(),
         }
     }
+}
+
+fn is_default_critic_hidden(v: &u32) -> bool {
+    *v == RunConfig::default().critic_hidden
+}
+
+fn is_default_critic_steps(v: &u32) -> bool {
+    *v == RunConfig::default().critic_steps
 }
 
 impl RunConfig {
     /// Iterations of EM (E-step + M-step) in a run.
     pub fn iterations(&self) -> u32 {
         self.train_episodes / self.episodes_per_iter
+    }
+
+    /// The critic's step size: `critic_lr`, or `lr` when it is not given.
+    pub fn effective_critic_lr(&self) -> f64 {
+        self.critic_lr.unwrap_or(self.lr)
     }
 
     /// Runs whose configs differ only in `seed` and `beta` can share a SIMD pack: every
@@ -161,12 +221,15 @@ impl RunConfig {
             }
         };
         fin("beta", c.beta)?;
-        if c.max_steps == 0 {
-            return Err("max_steps must be at least 1, got 0".into());
-        }
-        if c.hidden == 0 {
-            return Err("hidden must be at least 1, got 0".into());
-        }
+        let within = |k: &str, v: u32, max: u32| -> Result<(), String> {
+            if (1..=max).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{k} must be in 1 ..= {max}, got {v}"))
+            }
+        };
+        within("max_steps", c.max_steps, MAX_STEPS)?;
+        within("hidden", c.hidden, MAX_HIDDEN)?;
         if !(c.gamma > 0.0 && c.gamma <= 1.0) {
             return Err(format!("gamma must be in (0, 1], got {}", c.gamma));
         }
@@ -199,11 +262,14 @@ impl RunConfig {
         if c.episodes_per_iter == 0 {
             return Err("episodes_per_iter (N) must be at least 1, got 0".into());
         }
-        if c.m_steps == 0 {
-            return Err("m_steps (K) must be at least 1, got 0".into());
-        }
-        if c.train_episodes == 0 {
-            return Err("train_episodes must be at least 1, got 0".into());
+        within("m_steps (K)", c.m_steps, MAX_M_STEPS)?;
+        within("train_episodes", c.train_episodes, MAX_TRAIN_EPISODES)?;
+        if c.episodes_per_iter as u64 * c.max_steps as u64 > MAX_BATCH_STEPS {
+            return Err(format!(
+                "episodes_per_iter ({}) × max_steps ({}) must be at most {MAX_BATCH_STEPS} \
+                 (the steps one E-step holds)",
+                c.episodes_per_iter, c.max_steps
+            ));
         }
         if !c.train_episodes.is_multiple_of(c.episodes_per_iter) {
             return Err(format!(
@@ -211,9 +277,46 @@ impl RunConfig {
                 c.train_episodes, c.episodes_per_iter
             ));
         }
-        if c.test_episodes == 0 {
-            return Err("test_episodes must be at least 1, got 0".into());
+        // Issue 9 item 5: with one episode per iteration, eq. 9 gives every step of the
+        // batch the same weight, and a batch baseline then removes it (w − mean(w) is 0 up
+        // to rounding): nothing would be learned and β would have no effect.
+        if c.weighting == Weighting::Trajectory
+            && c.episodes_per_iter == 1
+            && matches!(c.baseline, Baseline::BatchMean | Baseline::Standardize)
+        {
+            return Err(format!(
+                "baseline: {} with weighting: trajectory and episodes_per_iter: 1 cannot learn: \
+                 every step of the batch has the same weight e^{{βR}}, which the baseline \
+                 subtracts (use episodes_per_iter > 1, reward_to_go, or baseline: none)",
+                enum_name(&c.baseline)
+            ));
         }
+        if !(1..=crate::critic::MAX_HIDDEN).contains(&c.critic_hidden) {
+            return Err(format!(
+                "critic_hidden must be in 1..={}, got {}",
+                crate::critic::MAX_HIDDEN,
+                c.critic_hidden
+            ));
+        }
+        if let Some(v) = c.critic_lr {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("critic_lr must be finite and > 0, got {v}"));
+            }
+        }
+        if !(1..=crate::critic::MAX_STEPS).contains(&c.critic_steps) {
+            return Err(format!(
+                "critic_steps must be in 1..={}, got {}",
+                crate::critic::MAX_STEPS,
+                c.critic_steps
+            ));
+        }
+        // The kernels exist (crate::critic); the trainer does not call them yet.
+        if c.baseline == Baseline::Critic {
+            return Err("baseline: critic is not yet wired into the trainer \
+                        (the critic kernels exist, src/critic.rs; the EM trainer does not use them yet)"
+                .into());
+        }
+        within("test_episodes", c.test_episodes, MAX_TEST_EPISODES)?;
         check_physics("train_model", &c.train_model)?;
         if c.test_models.is_empty() {
             return Err("test models must not be empty".into());
@@ -221,8 +324,64 @@ impl RunConfig {
         for (i, m) in c.test_models.iter().enumerate() {
             check_physics(&format!("test models[{i}]"), m)?;
         }
-        Ok(())
+        c.chain.check()?;
+        check_env_keys(c)
     }
+}
+
+/// Each environment's keys only with that environment: chain keys (unless at their
+/// defaults) need `env: risky_chain`, cart-pole physics keys and test models need
+/// `env: cartpole`. Messages start with the offending key, which [`crate::grid`] locates.
+fn check_env_keys(c: &RunConfig) -> Result<(), String> {
+    match c.env {
+        EnvKind::Cartpole => {
+            let (d, ch) = (Chain::default(), c.chain);
+            let bad = if ch.chain_length != d.chain_length {
+                Some(("chain_length", ch.chain_length as f64))
+            } else if ch.fall_prob != d.fall_prob {
+                Some(("fall_prob", ch.fall_prob))
+            } else if ch.fall_penalty != d.fall_penalty {
+                Some(("fall_penalty", ch.fall_penalty))
+            } else {
+                None
+            };
+            match bad {
+                Some((k, v)) => Err(format!(
+                    "key `{k}`: invalid value {v}: a risky_chain key, but this run has env: cartpole (set env: risky_chain)"
+                )),
+                None => Ok(()),
+            }
+        }
+        EnvKind::RiskyChain => {
+            let (d, m) = (Physics::default(), c.train_model);
+            for (k, v, dv) in [
+                ("length", m.length, d.length),
+                ("masspole", m.masspole, d.masspole),
+                ("masscart", m.masscart, d.masscart),
+                ("force_mag", m.force_mag, d.force_mag),
+            ] {
+                if v != dv {
+                    return Err(format!(
+                        "key `{k}`: invalid value {v}: a cart-pole physics key, but this run has env: risky_chain"
+                    ));
+                }
+            }
+            if c.test_models != vec![d] {
+                return Err(
+                    "key `models`: test models are cart-pole physics, but this run has env: risky_chain"
+                        .into(),
+                );
+            }
+            Ok(())
+        }
+    }
+}
+
+fn enum_name<E: Serialize>(e: &E) -> String {
+    serde_json::to_value(e)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default()
 }
 
 /// Physical parameters must be finite and positive.

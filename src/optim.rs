@@ -4,10 +4,21 @@
 //! signed) and move θ along it. Adam follows PyTorch's `torch.optim.Adam` formula with
 //! `maximize=True`: m ← β₁m + (1−β₁)g, v ← β₂v + (1−β₂)g², θ ← θ + (α_k/(1−β₁ᵗ))·m/(√v/√(1−β₂ᵗ) + ε).
 //!
-//! The paper says only "Adam with decaying step sizes". The default here is the
-//! stochastic-approximation form α_k = α/(1 + a·k) that the authors' public code uses,
-//! with a = 0.001 (α halves over the paper's 1000 updates); `constant` and `exponential`
-//! (α·γᵏ) are the alternatives. k counts M-step gradient steps from 0.
+//! The paper says only "Adam with decaying step sizes". The default here is **ours**: the
+//! stochastic-approximation form α_k = α/(1 + a·k) with a = 0.001 (α halves over the
+//! paper's 1000 updates). The authors' public scripts (MavridisChristos/RiskSensitiveRL,
+//! `run-cartpole-reinforce.py`) run a *constant* step size swept over {0.003, 0.005, 0.007,
+//! 0.01} for 2000 episodes; their `stepsize` helper has an inverse form too, but it is
+//! switched off there (a_outer = a_inner = 0) and, where on, compounds once per train loop
+//! of 10 episodes rather than once per update. `constant` reproduces their setting;
+//! `exponential` (α·γᵏ) is the other alternative.
+//!
+//! What k counts is [`ScheduleUnit`] (grid key `schedule_unit`): with `iteration` (the
+//! default) k is the EM iteration, from 0, and all K gradient steps of iteration k use α_k
+//! *and* Adam bias-correction index t = k + 1 (the moments m, v are still updated K times);
+//! so K does not change the step-size trajectory. With `step`, k counts gradient steps
+//! (the i-th step overall uses α_i and t = i + 1), so K > 1 decays α K times faster. For
+//! K = 1 the two are the same computation.
 
 use crate::real::Real;
 use serde::{Deserialize, Serialize};
@@ -30,6 +41,16 @@ pub enum Schedule {
     Exponential,
     /// α_k = α / (1 + decay · k).
     Inverse,
+}
+
+/// What the schedule's k and Adam's bias-correction counter count.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScheduleUnit {
+    /// EM iterations: the K steps of iteration k share α_k and bias correction k + 1.
+    Iteration,
+    /// Gradient steps (K per iteration).
+    Step,
 }
 
 /// α_k for step k.
@@ -90,9 +111,18 @@ impl<T: Real, const L: usize> Optimizer<T, L> {
         self.t
     }
 
-    /// θ ← θ + update(g) with step size `lr` for this step.
+    /// θ ← θ + update(g) with step size `lr` for this step, Adam's bias correction at
+    /// index `steps_taken() + 1`.
     #[inline(always)] // compiled inside each ISA wrapper (see `crate::simd`)
     pub fn ascend(&mut self, params: &mut [[T; L]], g: &[[T; L]], lr: f64) {
+        let t = self.t + 1;
+        self.ascend_at(params, g, lr, t);
+    }
+
+    /// [`Optimizer::ascend`] with Adam's bias correction at index `t` ≥ 1 (the EM iteration
+    /// plus one under [`ScheduleUnit::Iteration`]).
+    #[inline(always)]
+    pub fn ascend_at(&mut self, params: &mut [[T; L]], g: &[[T; L]], lr: f64, t: u64) {
         self.t += 1;
         match self.kind {
             OptimizerKind::Sgd => {
@@ -105,8 +135,8 @@ impl<T: Real, const L: usize> Optimizer<T, L> {
             }
             OptimizerKind::Adam => {
                 let AdamParams { beta1, beta2, eps } = self.adam;
-                let bc1 = 1.0 - beta1.powi(self.t as i32);
-                let bc2 = 1.0 - beta2.powi(self.t as i32);
+                let bc1 = 1.0 - beta1.powi(t as i32);
+                let bc2 = 1.0 - beta2.powi(t as i32);
                 let step = T::from_f64(lr / bc1);
                 let bc2_sqrt = T::from_f64(bc2.sqrt());
                 let (b1, b2) = (T::from_f64(beta1), T::from_f64(beta2));

@@ -21,6 +21,14 @@ pub enum Purpose {
     PolicyInit = 1,
     Train = 2,
     Test = 3,
+    /// Initial weights of the learned baseline V_φ ([`crate::critic`]).
+    CriticInit = 4,
+    /// An environment's own randomness (risky_chain's fall draws), one stream per episode:
+    /// training episode i uses index i, test episode e under test model m uses
+    /// `1<<63 | m<<32 | e` (disjoint from every training index), see [`crate::env`].
+    /// Cart-pole draws nothing from it (its reset state comes from the episode's
+    /// `Train`/`Test` stream, as before).
+    Env = 5,
 }
 
 /// SplitMix64 finaliser: a bijective mixer with full avalanche.
