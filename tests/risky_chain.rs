@@ -4,9 +4,6 @@
 // Lane loops index several SoA arrays by the same lane number.
 #![allow(clippy::needless_range_loop)]
 
-// Lane loops index several per-lane arrays at once, as the kernels in src/ do.
-#![allow(clippy::needless_range_loop)]
-
 use rsem::cartpole::{reset_state, Batch, LanePhysics, Physics};
 use rsem::em::reward_to_go;
 use rsem::env::{reward_to_go_rewards, test_env_index, train_env_index, CartPole, Env};
