@@ -215,7 +215,7 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             if !quiet {
                 eprintln!(
                     "[rsem] {}: {} runs in {}, {} already committed, {} committed now ({} diverged); \
-                     {:.1}M env-steps in {:.2}s ({:.2}M/s, {} threads, {} packs of ≤{} lanes); dataset {}",
+                     {:.1}M env-steps in {:.2}s ({:.2}M/s, {} threads, {} queues of ≤{} lanes, lane occupancy {}); dataset {}",
                     grid.name,
                     s.shard_runs,
                     if shard.is_some() { "this shard" } else { "the grid" },
@@ -226,8 +226,10 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
                     s.wall_s,
                     s.env_steps as f64 / 1e6 / s.wall_s.max(1e-9),
                     opts.threads,
-                    s.packs,
+                    s.queues,
                     s.lanes,
+                    s.lane_occupancy()
+                        .map_or("n/a".to_string(), |o| format!("{:.1}%", 100.0 * o)),
                     if s.complete { "complete" } else { "incomplete" },
                 );
                 eprintln!("[rsem] output: {}", out.display());

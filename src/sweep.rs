@@ -1,17 +1,32 @@
-//! The sweep engine: runs of a grid → SIMD packs → rayon work-stealing → the dataset.
+//! The sweep engine: runs of a grid → agent queues → rayon work-stealing → the dataset.
 //!
 //! The scheduler decides only *where and when* a run executes, never *what* it computes:
-//! a run's record is a pure function of its configuration (its lane in a pack does not
-//! matter, see [`crate::em`]), so the dataset is identical for any `--threads`, any
-//! sharding, and after any interruption and resume.
+//! a run's record is a pure function of its configuration (its lane, its queue and the
+//! queue's width do not matter, see [`crate::em`] and [`crate::evaluate`]), so the dataset
+//! is identical for any `--threads`, any sharding, and after any interruption and resume.
 //!
-//! Flow: select the runs of this shard that are not committed yet → group them into packs
-//! of runs that share everything but seed and β → train and test each pack on the rayon
-//! pool → stream finished records through a bounded channel to this thread, which commits
-//! them to the [`Dataset`] in batches (so memory stays flat however large the grid).
+//! Flow: select the runs of this shard that are not committed yet → group them by
+//! [`RunConfig::pack_key`](crate::config::RunConfig::pack_key) (runs that share everything
+//! but seed and β) → split each group into queues ([`make_queues`]) → each queue is one
+//! rayon task: [`train_queue`] runs it through L lane slots, a lane loading the queue's
+//! next agent as soon as its agent finished (the EM iterations of eqs. (7)–(9) run on each
+//! lane's own clock); every L trained agents are tested with [`test_pack`] and their
+//! records stream through a bounded channel to this thread, which commits them to the
+//! [`Dataset`] in batches (so memory stays flat and commits stay frequent however large
+//! the queues). Cancellation stops queues from loading agents; agents in flight finish
+//! and are committed.
+//!
+//! Lane occupancy (printed in the run summary as `lane occupancy NN.N%`, and recorded in
+//! runs.parquet's footer as `rsem.lane_occupancy`) counts *training* environment steps
+//! only: Σ alive / Σ computed lane-steps over every queue of this invocation, where each
+//! step of a queue computes L lane-steps and a lane-step is alive when it advanced some
+//! agent's training episode ([`LaneSteps`]). Test episodes and M-steps are not counted.
+//! The footer holds the value of the invocation that finalized the dataset (for a resumed
+//! or sharded dataset: the last one, over the runs it trained; one that trained nothing
+//! keeps the value already there).
 
 use crate::config::Status;
-use crate::em::{train_pack, Agent, LANES};
+use crate::em::{train_queue, Agent, LaneSteps, TrainOutcome, LANES};
 use crate::evaluate::test_pack;
 use crate::grid::{Grid, RunSpec};
 use crate::record::RunRecord;
@@ -21,7 +36,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
@@ -85,23 +100,35 @@ pub struct SweepSummary {
     pub interrupted: bool,
     /// Every run of the whole grid is committed.
     pub complete: bool,
+    /// Widest queue's lane slots.
     pub lanes: usize,
-    pub packs: usize,
+    /// Queues (rayon tasks) this invocation ran.
+    pub queues: usize,
+    /// Training lane-steps of this invocation, summed over its queues.
+    pub lane_steps: LaneSteps,
 }
 
-/// Lanes per pack: the widest that still leaves ≥ 4 packs per thread (so work-stealing
-/// can balance, and a big machine is not idle on a small grid).
-pub fn pack_width(runs: usize, threads: usize) -> usize {
-    for l in [LANES, 8, 4, 2] {
-        if runs.div_ceil(l) >= 4 * threads {
-            return l;
-        }
+impl SweepSummary {
+    /// Training lane occupancy of this invocation: Σ alive / Σ computed lane-steps over
+    /// all its queues; `None` when it trained nothing (e.g. a resume that only finalizes).
+    pub fn lane_occupancy(&self) -> Option<f64> {
+        (self.lane_steps.computed > 0).then(|| self.lane_steps.occupancy())
     }
-    1
 }
 
-/// Group runs into packs of at most `width` runs sharing a pack key, in run_id order.
-pub fn make_packs(runs: Vec<RunSpec>, width: usize) -> Vec<Vec<RunSpec>> {
+/// Most runs in one queue: a queue's records stream out as its agents finish, so this
+/// bounds only how much work one rayon task holds (and so how well threads balance).
+pub const MAX_QUEUE: usize = 1024;
+
+/// Fewest runs per queue when a group is split across threads: two agents per lane, so a
+/// lane that finishes early has another agent to load.
+pub const MIN_SPLIT: usize = 2 * LANES;
+
+/// Group runs by pack key (in order of first appearance, i.e. run_id order) and split each
+/// group into queues: `threads` queues where the group has ≥ [`MIN_SPLIT`] runs per queue
+/// (so one group can occupy every thread), more when a queue would exceed [`MAX_QUEUE`].
+/// Run j of a group goes to queue j mod q, so the queues of a group are alike in cost.
+pub fn make_queues(runs: Vec<RunSpec>, threads: usize) -> Vec<Vec<RunSpec>> {
     let mut by_key: BTreeMap<String, Vec<RunSpec>> = BTreeMap::new();
     let mut order: Vec<String> = Vec::new();
     for r in runs {
@@ -111,50 +138,108 @@ pub fn make_packs(runs: Vec<RunSpec>, width: usize) -> Vec<Vec<RunSpec>> {
         }
         by_key.entry(k).or_default().push(r);
     }
-    let mut packs = Vec::new();
+    let mut queues = Vec::new();
     for k in order {
         let rs = by_key.remove(&k).expect("key present");
-        let mut it = rs.into_iter().peekable();
-        while it.peek().is_some() {
-            packs.push(it.by_ref().take(width).collect());
+        let n = rs.len();
+        let q = threads.min(n / MIN_SPLIT).max(n.div_ceil(MAX_QUEUE)).max(1);
+        let mut qs: Vec<Vec<RunSpec>> = (0..q).map(|_| Vec::with_capacity(n / q + 1)).collect();
+        for (j, r) in rs.into_iter().enumerate() {
+            qs[j % q].push(r);
         }
+        queues.extend(qs);
     }
-    packs
+    queues
 }
 
-/// Train and test one pack; the records are independent of the pack's composition.
-pub fn run_pack(specs: &[RunSpec], width: usize) -> Vec<RunRecord> {
+/// Lane slots for a queue of `n` runs: 16, or the narrowest power of two that holds them all.
+pub fn queue_width(n: usize) -> usize {
+    n.next_power_of_two().clamp(1, LANES)
+}
+
+/// Train and test one queue of runs sharing a pack key; `emit` receives the records in
+/// chunks as agents finish (every chunk holds ≤ `width` tested agents). Returns the
+/// training lane-steps. `stop` ends the queue early: agents in training finish, the rest
+/// are not started. The records are independent of the queue's composition and width.
+pub fn run_queue(
+    specs: &[RunSpec],
+    width: usize,
+    stop: &AtomicBool,
+    emit: &mut dyn FnMut(Vec<RunRecord>),
+) -> LaneSteps {
     match width {
-        16 => run_pack_l::<16>(specs),
-        8 => run_pack_l::<8>(specs),
-        4 => run_pack_l::<4>(specs),
-        2 => run_pack_l::<2>(specs),
-        _ => specs
-            .iter()
-            .flat_map(|s| run_pack_l::<1>(std::slice::from_ref(s)))
-            .collect(),
+        16 => run_queue_l::<16>(specs, stop, emit),
+        8 => run_queue_l::<8>(specs, stop, emit),
+        4 => run_queue_l::<4>(specs, stop, emit),
+        2 => run_queue_l::<2>(specs, stop, emit),
+        _ => run_queue_l::<1>(specs, stop, emit),
     }
 }
 
-fn run_pack_l<const L: usize>(specs: &[RunSpec]) -> Vec<RunRecord> {
+fn run_queue_l<const L: usize>(
+    specs: &[RunSpec],
+    stop: &AtomicBool,
+    emit: &mut dyn FnMut(Vec<RunRecord>),
+) -> LaneSteps {
+    let cfg = &specs[0].config;
+    let mut it = specs.iter().enumerate();
+    let mut next = || {
+        if stop.load(Ordering::SeqCst) {
+            return None;
+        }
+        it.next().map(|(i, s)| {
+            (
+                i,
+                Agent {
+                    seed: s.config.seed,
+                    beta: s.config.beta,
+                },
+            )
+        })
+    };
+    let mut pending: Vec<(usize, TrainOutcome)> = Vec::new();
+    let mut since = Instant::now();
+    let mut flush = |pending: &mut Vec<(usize, TrainOutcome)>, since: &mut Instant| {
+        if pending.is_empty() {
+            return;
+        }
+        let recs = test_outcomes::<L>(specs, std::mem::take(pending), since.elapsed());
+        *since = Instant::now();
+        emit(recs);
+    };
+    let mut done = |i: usize, o: TrainOutcome| {
+        pending.push((i, o));
+        if pending
+            .iter()
+            .filter(|(_, o)| o.status == Status::Ok)
+            .count()
+            >= L
+        {
+            flush(&mut pending, &mut since);
+        }
+    };
+    let steps = train_queue::<L>(cfg, &mut next, &mut done);
+    flush(&mut pending, &mut since);
+    steps
+}
+
+/// Test the trained agents among `outs` (≤ L of them) on L lanes, and make their records.
+/// `wall` is the queue's time since its previous chunk, shared out evenly as `wall_s`.
+fn test_outcomes<const L: usize>(
+    specs: &[RunSpec],
+    outs: Vec<(usize, TrainOutcome)>,
+    wall: Duration,
+) -> Vec<RunRecord> {
     let t0 = Instant::now();
     let cfg = &specs[0].config;
-    let agents: Vec<Agent> = specs
-        .iter()
-        .map(|s| Agent {
-            seed: s.config.seed,
-            beta: s.config.beta,
-        })
-        .collect();
-    let outs = train_pack::<L>(cfg, &agents);
     let ok: Vec<usize> = (0..outs.len())
-        .filter(|&i| outs[i].status == Status::Ok)
+        .filter(|&j| outs[j].1.status == Status::Ok)
         .collect();
     let mut tests: Vec<Vec<Vec<u32>>> = vec![Vec::new(); outs.len()];
     let mut test_steps = vec![0u64; outs.len()];
     if !ok.is_empty() {
-        let params: Vec<Vec<f64>> = ok.iter().map(|&i| outs[i].params.clone()).collect();
-        let seeds: Vec<u64> = ok.iter().map(|&i| agents[i].seed).collect();
+        let params: Vec<Vec<f64>> = ok.iter().map(|&j| outs[j].1.params.clone()).collect();
+        let seeds: Vec<u64> = ok.iter().map(|&j| specs[outs[j].0].config.seed).collect();
         for model in &cfg.test_models {
             let (lens, _) = test_pack::<L>(
                 cfg.hidden as usize,
@@ -165,28 +250,29 @@ fn run_pack_l<const L: usize>(specs: &[RunSpec]) -> Vec<RunRecord> {
                 cfg.max_steps,
                 cfg.test_greedy,
             );
-            for (j, &i) in ok.iter().enumerate() {
-                test_steps[i] += lens[j].iter().map(|&v| v as u64).sum::<u64>();
-                tests[i].push(lens[j].clone());
+            for (k, &j) in ok.iter().enumerate() {
+                test_steps[j] += lens[k].iter().map(|&v| v as u64).sum::<u64>();
+                tests[j].push(lens[k].clone());
             }
         }
     }
-    let wall = t0.elapsed().as_secs_f64() / specs.len() as f64;
-    specs
-        .iter()
-        .zip(outs)
+    let wall = (wall + t0.elapsed()).as_secs_f64() / outs.len() as f64;
+    outs.into_iter()
         .zip(tests)
         .zip(test_steps)
-        .map(|(((s, o), t), ts)| RunRecord {
-            run_id: s.run_id,
-            axis_values: s.axis_values.clone(),
-            config: s.config.clone(),
-            status: o.status,
-            train_lengths: o.lengths,
-            test_lengths: t,
-            train_env_steps: o.env_steps,
-            test_env_steps: ts,
-            wall_s: wall,
+        .map(|(((i, o), t), ts)| {
+            let s = &specs[i];
+            RunRecord {
+                run_id: s.run_id,
+                axis_values: s.axis_values.clone(),
+                config: s.config.clone(),
+                status: o.status,
+                train_lengths: o.lengths,
+                test_lengths: t,
+                train_env_steps: o.env_steps,
+                test_env_steps: ts,
+                wall_s: wall,
+            }
         })
         .collect()
 }
@@ -295,11 +381,14 @@ pub fn run_sweep(
         }
     }
     let threads = opts.threads.max(1);
-    let width = pack_width(todo.len(), threads);
-    let packs = make_packs(todo, width);
-    summary.lanes = width;
-    summary.packs = packs.len();
-    let pending: u64 = packs.iter().map(|p| p.len() as u64).sum();
+    let queues = make_queues(todo, threads);
+    summary.lanes = queues
+        .iter()
+        .map(|q| queue_width(q.len()))
+        .max()
+        .unwrap_or(0);
+    summary.queues = queues.len();
+    let pending: u64 = queues.iter().map(|q| q.len() as u64).sum();
     let mut rep = Reporter::new(opts.progress, pending);
 
     let pool = rayon::ThreadPoolBuilder::new()
@@ -310,16 +399,25 @@ pub fn run_sweep(
     let (tx, rx) = mpsc::sync_channel::<Vec<RunRecord>>(2 * threads);
     let stop = cancel.clone();
     let worker = std::thread::spawn(move || {
+        let alive = AtomicU64::new(0);
+        let computed = AtomicU64::new(0);
         pool.install(|| {
-            packs.into_par_iter().for_each_with(tx, |tx, pack| {
+            queues.into_par_iter().for_each_with(tx, |tx, queue| {
                 if stop.load(Ordering::SeqCst) {
                     return;
                 }
-                let recs = run_pack(&pack, width);
                 // The receiver only hangs up on a write error; then there is nothing to do.
-                let _ = tx.send(recs);
+                let s = run_queue(&queue, queue_width(queue.len()), &stop, &mut |recs| {
+                    let _ = tx.send(recs);
+                });
+                alive.fetch_add(s.alive, Ordering::Relaxed);
+                computed.fetch_add(s.computed, Ordering::Relaxed);
             })
-        })
+        });
+        LaneSteps {
+            alive: alive.into_inner(),
+            computed: computed.into_inner(),
+        }
     });
 
     let mut buf: Vec<RunRecord> = Vec::new();
@@ -349,12 +447,12 @@ pub fn run_sweep(
         }
     }
     drop(rx);
-    worker.join().expect("worker thread panicked");
+    summary.lane_steps = worker.join().expect("worker thread panicked");
     rep.finish();
     result?;
     summary.committed += ds.commit(&buf, &shard_label)? as u64;
     summary.interrupted = cancel.load(Ordering::SeqCst);
-    summary.complete = ds.finalize()?;
+    summary.complete = ds.finalize(summary.lane_occupancy())?;
     summary.wall_s = t0.elapsed().as_secs_f64();
     Ok(summary)
 }

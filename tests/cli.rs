@@ -524,3 +524,43 @@ fn trajectory_weighting_with_one_episode_and_a_batch_baseline_is_refused() {
         assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
     }
 }
+
+/// Issue 12 item 6: the run summary prints the training lane occupancy, and runs.parquet's
+/// footer records the same value as `rsem.lane_occupancy` (a fraction in (0, 1]); a later
+/// invocation that trains nothing keeps it.
+#[test]
+fn run_summary_prints_lane_occupancy_and_runs_parquet_records_it() {
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let a = t.path().join("a");
+    let d = a.display().to_string();
+    let footer = || {
+        let f = std::fs::File::open(a.join("runs.parquet")).unwrap();
+        let r = SerializedFileReader::new(f).unwrap();
+        let kv = r.metadata().file_metadata().key_value_metadata().cloned();
+        kv.unwrap()
+            .iter()
+            .find(|e| e.key == "rsem.lane_occupancy")
+            .and_then(|e| e.value.clone())
+            .expect("runs.parquet records rsem.lane_occupancy")
+    };
+    let out = rsem(&["run", &g, "--out", &d, "--threads", "2"]);
+    ok(&out);
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    let at = err
+        .find("lane occupancy ")
+        .expect("summary has lane occupancy")
+        + 15;
+    let printed: f64 = err[at..].split('%').next().unwrap().parse().unwrap();
+    let value: f64 = footer().parse().unwrap();
+    assert!(value > 0.0 && value <= 1.0, "occupancy {value}");
+    assert!(
+        (100.0 * value - printed).abs() <= 0.05 + 1e-9,
+        "printed {printed}% vs footer {value}"
+    );
+    // Resuming a complete dataset trains nothing, re-finalizes, and keeps the value.
+    let own = a.join("grid.yaml").display().to_string();
+    ok(&rsem(&["run", &own, "--out", &d, "--quiet"]));
+    assert_eq!(footer().parse::<f64>().unwrap(), value);
+}

@@ -733,7 +733,7 @@ fn reads_a_dataset_written_by_the_store() {
     let store = rsem::store::Dataset::open(&dir, &grid, false).unwrap();
     store.commit(&recs[..7], "0/2").unwrap();
     store.commit(&recs[7..], "1/2").unwrap();
-    assert!(store.finalize().unwrap());
+    assert!(store.finalize(None).unwrap());
     // An uncommitted part (as after a crash between renames): must be ignored.
     let part = std::fs::read_dir(dir.join("test_returns"))
         .unwrap()

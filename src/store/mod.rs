@@ -656,17 +656,24 @@ impl Dataset {
     }
 
     fn props(&self, table: &str) -> WriterProperties {
+        self.props_with(table, Vec::new())
+    }
+
+    /// [`Self::props`] with `extra` appended to the footer's key-value metadata.
+    fn props_with(&self, table: &str, extra: Vec<KeyValue>) -> WriterProperties {
         let axes = serde_json::to_string(&self.grid.axis_names()).expect("serialises");
+        let mut kv = vec![
+            KeyValue::new("rsem.version".into(), env!("CARGO_PKG_VERSION").to_string()),
+            KeyValue::new("rsem.table".into(), table.to_string()),
+            KeyValue::new("rsem.axes".into(), axes),
+            KeyValue::new("rsem.config".into(), self.grid_json.clone()),
+        ];
+        kv.extend(extra);
         WriterProperties::builder()
             .set_compression(Compression::ZSTD(
                 ZstdLevel::try_new(3).expect("valid level"),
             ))
-            .set_key_value_metadata(Some(vec![
-                KeyValue::new("rsem.version".into(), env!("CARGO_PKG_VERSION").to_string()),
-                KeyValue::new("rsem.table".into(), table.to_string()),
-                KeyValue::new("rsem.axes".into(), axes),
-                KeyValue::new("rsem.config".into(), self.grid_json.clone()),
-            ]))
+            .set_key_value_metadata(Some(kv))
             .build()
     }
 
@@ -763,7 +770,11 @@ impl Dataset {
 
     /// If every run of the grid is committed, (re)write `runs.parquet` from the `runs/`
     /// parts. Returns whether the dataset is complete.
-    pub fn finalize(&self) -> Result<bool> {
+    ///
+    /// `lane_occupancy` (the finalizing invocation's training lane occupancy, see
+    /// [`crate::sweep`]) is recorded in runs.parquet's footer as `rsem.lane_occupancy`;
+    /// `None` (nothing trained by this invocation) keeps the value already in runs.parquet.
+    pub fn finalize(&self, lane_occupancy: Option<f64>) -> Result<bool> {
         let _lock = self.lock()?;
         self.check_identity()?;
         let done = self.committed()?;
@@ -776,8 +787,17 @@ impl Dataset {
         let dest = self.dir.join("runs.parquet");
         let full = || format!("cannot write {} (disk full?)", dest.display());
         let f = File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
-        let mut w = ArrowWriter::try_new(f, schema::runs_schema(), Some(self.props("runs")))
-            .with_context(full)?;
+        // An invocation that trained nothing keeps the value of the one that did.
+        let occupancy = lane_occupancy
+            .map(|o| format!("{o}"))
+            .or_else(|| footer_value(&dest, "rsem.lane_occupancy"));
+        let extra = occupancy
+            .map(|o| KeyValue::new("rsem.lane_occupancy".into(), o))
+            .into_iter()
+            .collect();
+        let props = self.props_with("runs", extra);
+        let mut w =
+            ArrowWriter::try_new(f, schema::runs_schema(), Some(props)).with_context(full)?;
         for e in &entries {
             let p = self.dir.join("runs").join(format!("{}.parquet", e.part));
             let file = File::open(&p).with_context(|| format!("cannot read {}", p.display()))?;
@@ -798,6 +818,14 @@ impl Dataset {
         fsync_dir(&self.dir)?;
         Ok(true)
     }
+}
+
+/// The footer value of `key` in the Parquet file at `path`, if both exist.
+fn footer_value(path: &Path, key: &str) -> Option<String> {
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    let r = SerializedFileReader::new(File::open(path).ok()?).ok()?;
+    let kv = r.metadata().file_metadata().key_value_metadata()?;
+    kv.iter().find(|e| e.key == key)?.value.clone()
 }
 
 /// Read `DIR/manifest/*.json` without opening the dataset (for `rsem status`).
