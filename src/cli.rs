@@ -402,7 +402,8 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
         )));
     };
     if let Some(p) = grid_path {
-        let g = Grid::load(p).map_err(bad_input)?;
+        let mut g = Grid::load(p).map_err(bad_input)?;
+        g.dataset_id = None;
         if g != stored {
             say!(
                 "MISMATCH: {} holds grid `{}`, which differs from {}",

@@ -152,8 +152,11 @@ pub fn read_grid_yaml(dir: &Path) -> Result<Option<(Option<String>, Grid)>> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(e).with_context(|| format!("cannot read {}", p.display())),
     };
-    let grid = Grid::parse(&text, &p.display().to_string()).map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(Some((dataset_id_of(&text), grid)))
+    let mut grid =
+        Grid::parse(&text, &p.display().to_string()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    // The id is returned on its own: grids are compared without it.
+    let id = grid.dataset_id.take().or_else(|| dataset_id_of(&text));
+    Ok(Some((id, grid)))
 }
 
 /// Writer that hashes and counts what passes through it.
@@ -413,6 +416,12 @@ impl Dataset {
     /// (else [`Refused`]). Resuming verifies every committed part: bad ones are moved to
     /// `DIR/quarantine/` and their runs count as not done.
     pub fn open(dir: &Path, grid: &Grid, force: bool) -> Result<Dataset> {
+        // A grid read from a dataset's own grid.yaml carries that dataset's id; the grid
+        // itself (what is compared, written and put in footers) never does.
+        let grid = &Grid {
+            dataset_id: None,
+            ..grid.clone()
+        };
         if force && dir.is_dir() {
             check_forcible(dir)?;
         }
