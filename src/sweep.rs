@@ -433,14 +433,20 @@ pub fn run_sweep(
         rep.advance(recs.len() as u64, steps);
         buf.extend(recs);
         if buf.len() >= opts.commit_runs || last_commit.elapsed() >= opts.commit_every {
-            match ds.commit(&buf, &shard_label) {
-                Ok(n) => summary.committed += n as u64,
-                Err(e) => {
-                    // Stop the workers; what was committed stays valid.
-                    cancel.store(true, Ordering::SeqCst);
-                    result = Err(e);
-                    break;
+            // A chunk of a queue may hold more runs than a commit: ≤ commit_runs per part.
+            for part in buf.chunks(opts.commit_runs) {
+                match ds.commit(part, &shard_label) {
+                    Ok(n) => summary.committed += n as u64,
+                    Err(e) => {
+                        result = Err(e);
+                        break;
+                    }
                 }
+            }
+            if result.is_err() {
+                // Stop the workers; what was committed stays valid.
+                cancel.store(true, Ordering::SeqCst);
+                break;
             }
             buf.clear();
             last_commit = Instant::now();
