@@ -1,3 +1,4 @@
+dataset_id: 95f144979e453889fb4b571d39656e42
 name: paper-baselines
 description: beta in {-0.01, 0, +0.01} x baseline in {none, batch_mean, standardize} x 100 seeds
 base:
@@ -10,6 +11,7 @@ base:
   lr: 0.01
   schedule: inverse
   lr_decay: 0.001
+  schedule_unit: iteration
   adam_beta1: 0.9
   adam_beta2: 0.999
   adam_eps: 1e-8

@@ -1,3 +1,4 @@
+dataset_id: 35587f45b86bae5ca007e5878f389c4a
 name: paper
 description: beta in {-0.01, 0, +0.01} x 100 seeds, paper protocol
 base:
@@ -10,6 +11,7 @@ base:
   lr: 0.01
   schedule: inverse
   lr_decay: 0.001
+  schedule_unit: iteration
   adam_beta1: 0.9
   adam_beta2: 0.999
   adam_eps: 1e-8

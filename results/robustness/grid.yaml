@@ -1,3 +1,4 @@
+dataset_id: 3176665f9d2e14d77547d16654a15836
 name: robustness
 description: beta in {-0.01, 0, +0.01} x 100 seeds, baseline standardize, tested at pole half-lengths 0.3-0.7
 base:
@@ -10,6 +11,7 @@ base:
   lr: 0.01
   schedule: inverse
   lr_decay: 0.001
+  schedule_unit: iteration
   adam_beta1: 0.9
   adam_beta2: 0.999
   adam_eps: 1e-8
