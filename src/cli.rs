@@ -352,6 +352,12 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             quiet,
         } => {
             check_report_args(&dir, sigma, window, threshold, &by, reps)?;
+            if let Some(b) = ce_beta.iter().find(|b| !b.is_finite()) {
+                return Err(bad_input(format!("--ce-beta {b}: values must be finite")));
+            }
+            if (1..ce_beta.len()).any(|i| ce_beta[..i].contains(&ce_beta[i])) {
+                return Err(bad_input("--ce-beta lists a value twice"));
+            }
             let opts = ReportOptions {
                 dir,
                 sigma,

@@ -473,6 +473,8 @@ fn report_refuses_bad_options_and_non_datasets() {
         vec!["report", &ds, "--quiet", "--window", "0"],
         vec!["report", &ds, "--quiet", "--reps", "0"],
         vec!["report", &ds, "--quiet", "--by", "nosuch"],
+        vec!["report", &ds, "--quiet", "--ce-beta", "NaN"],
+        vec!["report", &ds, "--quiet", "--ce-beta", "0.01,0.01"],
     ];
     for args in cases {
         let out = rsem(&args);
