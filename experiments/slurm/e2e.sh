@@ -184,12 +184,15 @@ fi
 echo; log "Case B: 4-task array of a slower grid, scancel task 2 while RUNNING, resubmit it"
 grid_b="$work/smoke-slow.yaml"
 sed -e 's/^name: smoke$/name: smoke-slow/' \
-    -e 's/^\(  train_episodes:\) 60$/\1 8000/' \
-    -e 's/^\(  seeds:\) 4$/\1 8/' "$grid_a" >"$grid_b"
+    -e 's/^\(  train_episodes:\) 60$/\1 3000/' \
+    -e 's/^\(  seeds:\) 4$/\1 132/' "$grid_a" >"$grid_b"
 slow_grid_ok() {
-  grep -qx "  train_episodes: 8000" "$grid_b" && grep -qx "  seeds: 8" "$grid_b" && grep -qx "name: smoke-slow" "$grid_b"
+  grep -qx "  train_episodes: 3000" "$grid_b" && grep -qx "  seeds: 132" "$grid_b" && grep -qx "name: smoke-slow" "$grid_b"
 }
-check "B: slower grid written (train_episodes 8000, seeds 8)" slow_grid_ok
+# 132 seeds: 99 runs per shard, many 16-lane queue chunks. A task commits each chunk of 16
+# agents as it finishes testing, and on SIGTERM finishes the (≤ 16) agents in flight, so it
+# must hold far more runs than one chunk to be cancelled midway.
+check "B: slower grid written (train_episodes 3000, seeds 132)" slow_grid_ok
 n_runs=$("$rsem" grid "$grid_b" | sed -nE 's/^grid .*: ([0-9]+) runs$/\1/p')
 per_shard=$(( n_runs > 2 ? (n_runs - 3) / 4 + 1 : 0 ))   # shard 2/4 = run ids 2, 6, 10, ... < n_runs
 log "slower grid: $n_runs runs, $per_shard in shard 2/4"
