@@ -33,12 +33,13 @@
 //! lane whose agent is done takes the next agent of the queue. Lanes never read each
 //! other's data, so an agent's outcome equals that agent trained alone (`tests/lanes.rs`).
 
-use crate::cartpole::{reset_state, Batch, LanePhysics};
 use crate::config::{Baseline, Reduce, RunConfig, Status, Weighting};
 use crate::critic::{self, CriticLayout};
+use crate::env::{reward_to_go_rewards, train_env_index, CartPole, Env, EnvKind};
 use crate::optim::{step_size, AdamParams, Optimizer, ScheduleUnit};
 use crate::policy::{self, Layout};
 use crate::real::Real;
+use crate::risky_chain::RiskyChain;
 use crate::rng::{stream, Purpose, Stream};
 use crate::simd::{isa_dispatch, Isa};
 use rand_core::Rng;
@@ -259,9 +260,12 @@ pub struct Agent {
 /// What training produced for one agent.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrainOutcome {
-    /// Length (= undiscounted return) of every training episode, in order. Stops at the
-    /// episode whose update diverged.
+    /// Length (steps) of every training episode, in order. Stops at the episode whose
+    /// update diverged.
     pub lengths: Vec<u32>,
+    /// Undiscounted return (sum of rewards, in step order) of the same episodes; on
+    /// cart-pole it equals the length.
+    pub returns: Vec<f64>,
     pub status: Status,
     /// Final parameters (single-agent flat layout, see [`crate::policy`]).
     pub params: Vec<f64>,
@@ -691,6 +695,7 @@ struct LaneAgent {
     critic: Vec<[f32; 1]>,
     critic_opt: Optimizer<f32, 1>,
     lengths: Vec<u32>,
+    returns: Vec<f64>,
     env_steps: u64,
     /// Training episodes finished (= index of the episode the lane is running).
     episode: usize,
@@ -700,6 +705,7 @@ impl LaneAgent {
     fn outcome(self, diverged: bool) -> TrainOutcome {
         TrainOutcome {
             lengths: self.lengths,
+            returns: self.returns,
             status: if diverged {
                 Status::Diverged
             } else {
@@ -732,9 +738,25 @@ impl LaneAgent {
 /// beside it (its episode e draws from (seed, train, e) with θ^{⌊e/N⌋}), so its outcome is
 /// that of the agent trained alone; the lanes only stop waiting for each other.
 #[inline(always)]
-#[allow(clippy::needless_range_loop)]
 fn train_queue_body<const L: usize>(
     cfg: &RunConfig,
+    next: &mut dyn FnMut() -> Option<(usize, Agent)>,
+    done: &mut dyn FnMut(usize, TrainOutcome),
+) -> LaneSteps {
+    // Both environments are compiled into every ISA wrapper; the choice is made once per
+    // queue, never inside the lane loops.
+    match cfg.env {
+        EnvKind::Cartpole => train_env::<L, CartPole<f32, L>>(cfg, &cfg.train_model, next, done),
+        EnvKind::RiskyChain => train_env::<L, RiskyChain<f32, L>>(cfg, &cfg.chain, next, done),
+    }
+}
+
+/// [`train_queue_body`] on environment `E` built from `model`.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+fn train_env<const L: usize, E: Env<f32, L>>(
+    cfg: &RunConfig,
+    model: &E::Model,
     next: &mut dyn FnMut() -> Option<(usize, Agent)>,
     done: &mut dyn FnMut(usize, TrainOutcome),
 ) -> LaneSteps {
@@ -753,12 +775,13 @@ fn train_queue_body<const L: usize>(
     let iters = cfg.iterations() as usize;
     // Lane l's iteration buffer: its N episodes' steps back to back at `l·cap ..`.
     let cap = n_ep * t_max;
-    let phys = LanePhysics::<f32>::new(&cfg.train_model);
     let mut scratch = LaneScratch::<f32>::new(lay);
     scratch.c = vec![0.0; cap];
     let mut obs_buf = vec![[0.0f32; 4]; L * cap];
     let mut right_buf = vec![false; L * cap];
     let mut d_buf = vec![0.0f32; L * cap];
+    let mut rew_buf = vec![0.0f64; L * cap];
+    let mut reward = [0.0f64; L];
     let mut w_buf = vec![0.0f32; cap];
     // Critic scratch: V_φ(s_t), the targets y_t, the critic's gradient.
     let (ccap, cgrad) = if use_critic { (cap, cnp) } else { (0, 0) };
@@ -770,7 +793,7 @@ fn train_queue_body<const L: usize>(
     let mut params: Vec<[f32; L]> = vec![[0.0; L]; np];
     let mut lanes: Vec<Option<LaneAgent>> = (0..L).map(|_| None).collect();
     let mut rngs: [Stream; L] = std::array::from_fn(|_| stream(0, Purpose::Train, 0));
-    let mut b = Batch::<f32, L>::default();
+    let mut env = E::new(model);
     let mut counts = LaneSteps::default();
 
     // Put the queue's next agent into lane l (or leave the lane idle), starting episode 0.
@@ -778,7 +801,7 @@ fn train_queue_body<const L: usize>(
                 lanes: &mut Vec<Option<LaneAgent>>,
                 params: &mut Vec<[f32; L]>,
                 rngs: &mut [Stream; L],
-                b: &mut Batch<f32, L>,
+                env: &mut E,
                 next: &mut dyn FnMut() -> Option<(usize, Agent)>,
                 done: &mut dyn FnMut(usize, TrainOutcome)| {
         while let Some((id, agent)) = next() {
@@ -787,6 +810,7 @@ fn train_queue_body<const L: usize>(
                     id,
                     TrainOutcome {
                         lengths: Vec::new(),
+                        returns: Vec::new(),
                         status: Status::Ok,
                         params: initial_params(cfg, agent.seed),
                         env_steps: 0,
@@ -799,7 +823,7 @@ fn train_queue_body<const L: usize>(
                 pp[l] = <f32 as Real>::from_f64(v);
             }
             rngs[l] = stream(agent.seed, Purpose::Train, 0);
-            b.reset_lane(l, &reset_state(&mut rngs[l]));
+            env.reset_lane(l, &mut rngs[l], agent.seed, train_env_index(0));
             lanes[l] = Some(LaneAgent {
                 id,
                 agent,
@@ -814,6 +838,7 @@ fn train_queue_body<const L: usize>(
                 },
                 critic_opt: Optimizer::new(cfg.optimizer, adam, cnp),
                 lengths: Vec::with_capacity(cfg.train_episodes as usize),
+                returns: Vec::with_capacity(cfg.train_episodes as usize),
                 env_steps: 0,
                 episode: 0,
             });
@@ -822,40 +847,54 @@ fn train_queue_body<const L: usize>(
         lanes[l] = None;
     };
     for l in 0..L {
-        load(l, &mut lanes, &mut params, &mut rngs, &mut b, next, done);
+        load(l, &mut lanes, &mut params, &mut rngs, &mut env, next, done);
     }
 
-    while b.any_alive() {
-        let obs = [b.x, b.x_dot, b.theta, b.theta_dot];
+    while env.any_alive() {
+        let obs = env.obs();
         let d = policy::forward(lay, &params, &obs, &mut pre);
         let right = choose_actions(&d, &mut rngs, false);
+        let was_alive = *env.alive();
+        let steps_before = *env.steps();
         for l in 0..L {
-            if b.alive[l] {
-                let at = l * cap + fill[l] + b.steps[l] as usize;
+            if was_alive[l] {
+                let at = l * cap + fill[l] + steps_before[l] as usize;
                 obs_buf[at] = [obs[0][l], obs[1][l], obs[2][l], obs[3][l]];
                 right_buf[at] = right[l];
                 d_buf[at] = d[l];
             }
         }
-        let was_alive = b.alive;
-        counts.alive += b.step(&right, &phys, cfg.max_steps) as u64;
+        counts.alive += env.step(&right, cfg.max_steps, &mut reward) as u64;
         counts.computed += L as u64;
         for l in 0..L {
-            if !was_alive[l] || b.alive[l] {
+            if was_alive[l] {
+                rew_buf[l * cap + fill[l] + steps_before[l] as usize] = reward[l];
+            }
+        }
+        for l in 0..L {
+            if !was_alive[l] || env.alive()[l] {
                 continue;
             }
             let la = lanes[l].as_mut().expect("a running lane has an agent");
-            let len = b.steps[l] as usize;
+            let len = env.steps()[l] as usize;
+            let ep_at = l * cap + fill[l];
             la.lengths.push(len as u32);
+            la.returns
+                .push(rew_buf[ep_at..ep_at + len].iter().fold(0.0, |a, &r| a + r));
             la.env_steps += len as u64;
             la.episode += 1;
             fill[l] += len;
             if la.episode.is_multiple_of(n_ep) {
                 // ---- Lane l's iteration k: E-step weights, baseline, M-step.
                 let k = la.episode / n_ep - 1;
+                let mut at = l * cap;
                 let rtg: Vec<Vec<f64>> = la.lengths[la.lengths.len() - n_ep..]
                     .iter()
-                    .map(|&n| reward_to_go(n as usize, cfg.gamma))
+                    .map(|&n| {
+                        let r = reward_to_go_rewards(&rew_buf[at..at + n as usize], cfg.gamma);
+                        at += n as usize;
+                        r
+                    })
                     .collect();
                 let w = step_weights(
                     &rtg,
@@ -921,7 +960,7 @@ fn train_queue_body<const L: usize>(
                     let la = lanes[l].take().expect("lane has an agent");
                     let id = la.id;
                     done(id, la.outcome(diverged));
-                    load(l, &mut lanes, &mut params, &mut rngs, &mut b, next, done);
+                    load(l, &mut lanes, &mut params, &mut rngs, &mut env, next, done);
                     continue;
                 }
                 for (pp, v) in params.iter_mut().zip(&la.params) {
@@ -929,7 +968,12 @@ fn train_queue_body<const L: usize>(
                 }
             }
             rngs[l] = stream(la.agent.seed, Purpose::Train, la.episode as u64);
-            b.reset_lane(l, &reset_state(&mut rngs[l]));
+            env.reset_lane(
+                l,
+                &mut rngs[l],
+                la.agent.seed,
+                train_env_index(la.episode as u64),
+            );
         }
     }
     counts

@@ -2,17 +2,21 @@
 //!
 //! After training, every agent plays `test_episodes` episodes under each test model, with
 //! actions sampled from π_θ (or greedy). Test episode e of an agent draws from the stream
-//! (seed, test, e), whatever β and whatever model: the same seed meets the same initial
-//! states under every β and every model, so comparisons across them are paired.
+//! (seed, test, e), whatever β and whatever model, and an environment's own randomness
+//! (risky_chain's falls) from (seed, env, [`test_env_index`]`(model, e)`): the same seed
+//! meets the same initial states and the same falls under every β, so comparisons across
+//! β are paired.
 
-use crate::cartpole::{reset_state, Batch, LanePhysics, Physics};
+use crate::cartpole::Physics;
 use crate::em::choose_actions;
+use crate::env::{test_env_index, CartPole, Env};
 use crate::policy::{self, Layout};
+use crate::risky_chain::{Chain, RiskyChain};
 use crate::rng::{stream, Purpose, Stream};
 use crate::simd::{isa_dispatch, Isa};
 
-/// Episode lengths (= returns) of the test runs of a pack of agents under one model.
-/// `params[l]` is lane l's flat parameter vector; `seeds[l]` its seed. Returns
+/// Cart-pole episode lengths (= returns) of the test runs of a pack of agents under one
+/// model. `params[l]` is lane l's flat parameter vector; `seeds[l]` its seed. Returns
 /// `[lane][episode]` and the number of real transitions.
 /// Runs on the best instruction set of this CPU; the result is the same on every one.
 pub fn test_pack<const L: usize>(
@@ -57,27 +61,97 @@ isa_dispatch! {
 
 #[inline(always)]
 fn test_pack_body<const L: usize>(spec: &TestSpec) -> (Vec<Vec<u32>>, u64) {
-    let TestSpec {
+    let env = EnvTestSpec {
+        hidden: spec.hidden,
+        params: spec.params,
+        seeds: spec.seeds,
+        model: TestModel::CartPole(spec.model),
+        model_index: 0,
+        episodes: spec.episodes,
+        max_steps: spec.max_steps,
+        greedy: spec.greedy,
+    };
+    let t = test_env_body::<L>(&env);
+    (t.lengths, t.steps)
+}
+
+/// A test model of either environment.
+#[derive(Clone, Copy, Debug)]
+pub enum TestModel<'a> {
+    CartPole(&'a Physics),
+    Chain(&'a Chain),
+}
+
+/// The arguments of [`test_env`]: as [`TestSpec`], for any environment, with the model's
+/// index in the run's test models (it keys the environment's own test stream).
+#[derive(Clone, Copy, Debug)]
+pub struct EnvTestSpec<'a> {
+    pub hidden: usize,
+    pub params: &'a [Vec<f64>],
+    pub seeds: &'a [u64],
+    pub model: TestModel<'a>,
+    pub model_index: u32,
+    pub episodes: u32,
+    pub max_steps: u32,
+    pub greedy: bool,
+}
+
+/// Test episodes of a pack, `[lane][episode]`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TestEpisodes {
+    pub lengths: Vec<Vec<u32>>,
+    /// Undiscounted returns (sum of rewards in step order).
+    pub returns: Vec<Vec<f64>>,
+    /// Real transitions.
+    pub steps: u64,
+}
+
+/// Test runs of a pack of agents under one model of any environment; on cart-pole the
+/// lengths are those of [`test_pack`] and the returns equal them.
+pub fn test_env<const L: usize>(spec: &EnvTestSpec) -> TestEpisodes {
+    test_env_on::<L>(Isa::selected(), spec)
+}
+
+isa_dispatch! {
+    /// [`test_env`] compiled for a given instruction set (bit-identical results on all).
+    pub fn test_env_on<const L: usize>(spec: &EnvTestSpec) -> TestEpisodes => test_env_body
+}
+
+#[inline(always)]
+fn test_env_body<const L: usize>(spec: &EnvTestSpec) -> TestEpisodes {
+    match spec.model {
+        TestModel::CartPole(p) => test_on::<L, CartPole<f32, L>>(spec, p),
+        TestModel::Chain(c) => test_on::<L, RiskyChain<f32, L>>(spec, c),
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+fn test_on<const L: usize, E: Env<f32, L>>(spec: &EnvTestSpec, model: &E::Model) -> TestEpisodes {
+    let EnvTestSpec {
         hidden,
         params,
         seeds,
-        model,
+        model_index,
         episodes,
         max_steps,
         greedy,
+        ..
     } = *spec;
     assert!(!params.is_empty() && params.len() <= L && params.len() == seeds.len());
     let pick = |l: usize| l.min(params.len() - 1);
     let lanes: [Vec<f64>; L] = std::array::from_fn(|l| params[pick(l)].clone());
     let packed = policy::pack::<f32, L>(&lanes);
     let lay = Layout::new(hidden);
-    let phys = LanePhysics::<f32>::new(model);
     let mut pre = vec![[0.0f32; L]; hidden];
     let n = params.len();
-    let mut out = vec![Vec::with_capacity(episodes as usize); n];
-    let mut steps = 0u64;
+    let mut out = TestEpisodes {
+        lengths: vec![Vec::with_capacity(episodes as usize); n],
+        returns: vec![Vec::with_capacity(episodes as usize); n],
+        steps: 0,
+    };
     if episodes == 0 {
-        return (out, steps);
+        return out;
     }
     // Lanes run on their own clocks: when a lane's episode ends it starts its agent's next
     // episode at once instead of idling until the pack's longest episode ends (packs in
@@ -85,28 +159,59 @@ fn test_pack_body<const L: usize>(spec: &TestSpec) -> (Vec<Vec<u32>>, u64) {
     // its reset state and then one uniform per step from its own stream (seed, test, e), so
     // the lengths are those of the episode-by-episode loop, whatever shares the pack.
     // Lanes beyond `n` (a partial pack) have nothing to run and stay dead.
-    let mut b = Batch::<f32, L>::default();
+    let mut env = E::new(model);
     let mut rngs: [Stream; L] = std::array::from_fn(|l| stream(seeds[pick(l)], Purpose::Test, 0));
     let mut next_ep = [1u32; L];
+    let mut ret = [0.0f64; L];
+    let mut reward = [0.0f64; L];
     for (l, rng) in rngs.iter_mut().enumerate().take(n) {
-        b.reset_lane(l, &reset_state(rng));
+        env.reset_lane(l, rng, seeds[l], test_env_index(model_index, 0));
     }
-    while b.any_alive() {
-        let obs = [b.x, b.x_dot, b.theta, b.theta_dot];
+    while env.any_alive() {
+        let obs = env.obs();
         let d = policy::forward(lay, &packed, &obs, &mut pre);
         let right = choose_actions(&d, &mut rngs, greedy);
-        let was_alive = b.alive;
-        steps += b.step(&right, &phys, max_steps) as u64;
+        let was_alive = *env.alive();
+        out.steps += env.step(&right, max_steps, &mut reward) as u64;
         for l in 0..n {
-            if was_alive[l] && !b.alive[l] {
-                out[l].push(b.steps[l]);
+            if !was_alive[l] {
+                continue;
+            }
+            ret[l] += reward[l];
+            if !env.alive()[l] {
+                out.lengths[l].push(env.steps()[l]);
+                out.returns[l].push(ret[l]);
+                ret[l] = 0.0;
                 if next_ep[l] < episodes {
                     rngs[l] = stream(seeds[l], Purpose::Test, next_ep[l] as u64);
-                    b.reset_lane(l, &reset_state(&mut rngs[l]));
+                    env.reset_lane(
+                        l,
+                        &mut rngs[l],
+                        seeds[l],
+                        test_env_index(model_index, next_ep[l]),
+                    );
                     next_ep[l] += 1;
                 }
             }
         }
     }
-    (out, steps)
+    out
+}
+
+/// π_θ(run | position) of an agent (`params`, single-agent flat layout) at every
+/// non-terminal position 0 … n−1 of `chain`, computed exactly as the lanes compute the
+/// action probability while acting (f32, the chain's lane features).
+pub fn chain_policy(hidden: usize, params: &[f64], chain: &Chain) -> Vec<f64> {
+    let lanes: [Vec<f64>; 1] = [params.to_vec()];
+    let packed = policy::pack::<f32, 1>(&lanes);
+    let lay = Layout::new(hidden);
+    let mut pre = vec![[0.0f32; 1]; hidden];
+    let mut env = <RiskyChain<f32, 1> as Env<f32, 1>>::new(chain);
+    (0..chain.chain_length)
+        .map(|pos| {
+            env.pos[0] = pos as f32;
+            let d = policy::forward(lay, &packed, &env.obs(), &mut pre);
+            policy::prob_right(&d)[0] as f64
+        })
+        .collect()
 }
