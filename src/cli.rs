@@ -214,12 +214,6 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             quiet,
         } => {
             let grid = load_grid(grid.as_deref()).map_err(bad_input)?;
-            if grid.runs().any(|r| r.config.env == EnvKind::RiskyChain) {
-                return Err(bad_input(format!(
-                    "grid `{}`: env: risky_chain training is not implemented yet (rsem solve works)",
-                    grid.name
-                )));
-            }
             let shard = shard
                 .as_deref()
                 .map(parse_shard)
@@ -689,7 +683,7 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
     // inconsistent until the next `rsem run` on DIR removes them.
     let named: std::collections::HashSet<&str> = entries.iter().map(|e| e.part.as_str()).collect();
     let mut orphans = Vec::new();
-    for t in crate::store::TABLES {
+    for t in crate::store::ALL_TABLES {
         if let Ok(rd) = std::fs::read_dir(dir.join(t)) {
             for e in rd.flatten() {
                 let p = e.path();

@@ -347,6 +347,11 @@ fn check_env_keys(c: &RunConfig) -> Result<(), String> {
             }
         }
         EnvKind::RiskyChain => {
+            if c.normalize {
+                // 2^{-j} is set from cart-pole's largest return; the chain's returns are
+                // ≤ 0, so e^{βR} ≤ 1 for β > 0 already and there is nothing to rescale.
+                return Err("key `normalize`: invalid value true: normalize is cart-pole's rescale by its largest return; risky_chain's returns are <= 0 (e^{βR} <= 1 for β > 0), so it needs normalize: false".into());
+            }
             let (d, m) = (Physics::default(), c.train_model);
             for (k, v, dv) in [
                 ("length", m.length, d.length),

@@ -13,10 +13,18 @@ pub struct RunRecord {
     pub axis_values: Vec<Value>,
     pub config: RunConfig,
     pub status: Status,
-    /// Length (= return) of every training episode recorded.
+    /// Length (steps) of every training episode recorded.
     pub train_lengths: Vec<u32>,
-    /// Test episode lengths (= returns) per test model; empty if the run diverged.
+    /// Undiscounted return of the same episodes (= length on cart-pole).
+    pub train_returns: Vec<f64>,
+    /// Test episode lengths per test model; empty if the run diverged.
     pub test_lengths: Vec<Vec<u32>>,
+    /// Test episode returns per test model, aligned with `test_lengths`.
+    pub test_returns: Vec<Vec<f64>>,
+    /// The trained policy's π(action 1 | state) for every state of an environment with a
+    /// small state set (risky_chain: positions 0 … n−1); empty for cart-pole and for
+    /// diverged runs.
+    pub policy: Vec<f64>,
     pub train_env_steps: u64,
     pub test_env_steps: u64,
     /// Wall time of the run's pack divided among its agents.

@@ -10,7 +10,7 @@
 //! but seed and β) → split each group into queues ([`make_queues`]) → each queue is one
 //! rayon task: [`train_queue`] runs it through L lane slots, a lane loading the queue's
 //! next agent as soon as its agent finished (the EM iterations of eqs. (7)–(9) run on each
-//! lane's own clock); every L trained agents are tested with [`test_pack`] and their
+//! lane's own clock); every L trained agents are tested with [`test_env`] and their
 //! records stream through a bounded channel to this thread, which commits them to the
 //! [`Dataset`] in batches (so memory stays flat and commits stay frequent however large
 //! the queues). Cancellation stops queues from loading agents; agents in flight finish
@@ -27,7 +27,8 @@
 
 use crate::config::Status;
 use crate::em::{train_queue, Agent, LaneSteps, TrainOutcome, LANES};
-use crate::evaluate::test_pack;
+use crate::env::EnvKind;
+use crate::evaluate::{chain_policy, test_env, EnvTestSpec, TestModel};
 use crate::grid::{Grid, RunSpec};
 use crate::record::RunRecord;
 use crate::store::Dataset;
@@ -236,31 +237,47 @@ fn test_outcomes<const L: usize>(
         .filter(|&j| outs[j].1.status == Status::Ok)
         .collect();
     let mut tests: Vec<Vec<Vec<u32>>> = vec![Vec::new(); outs.len()];
+    let mut test_rets: Vec<Vec<Vec<f64>>> = vec![Vec::new(); outs.len()];
+    let mut policies: Vec<Vec<f64>> = vec![Vec::new(); outs.len()];
     let mut test_steps = vec![0u64; outs.len()];
     if !ok.is_empty() {
         let params: Vec<Vec<f64>> = ok.iter().map(|&j| outs[j].1.params.clone()).collect();
         let seeds: Vec<u64> = ok.iter().map(|&j| specs[outs[j].0].config.seed).collect();
-        for model in &cfg.test_models {
-            let (lens, _) = test_pack::<L>(
-                cfg.hidden as usize,
-                &params,
-                &seeds,
+        for (mi, phys) in cfg.test_models.iter().enumerate() {
+            // risky_chain has one test model, the chain it trained on.
+            let model = match cfg.env {
+                EnvKind::Cartpole => TestModel::CartPole(phys),
+                EnvKind::RiskyChain => TestModel::Chain(&cfg.chain),
+            };
+            let t = test_env::<L>(&EnvTestSpec {
+                hidden: cfg.hidden as usize,
+                params: &params,
+                seeds: &seeds,
                 model,
-                cfg.test_episodes,
-                cfg.max_steps,
-                cfg.test_greedy,
-            );
+                model_index: mi as u32,
+                episodes: cfg.test_episodes,
+                max_steps: cfg.max_steps,
+                greedy: cfg.test_greedy,
+            });
             for (k, &j) in ok.iter().enumerate() {
-                test_steps[j] += lens[k].iter().map(|&v| v as u64).sum::<u64>();
-                tests[j].push(lens[k].clone());
+                test_steps[j] += t.lengths[k].iter().map(|&v| v as u64).sum::<u64>();
+                tests[j].push(t.lengths[k].clone());
+                test_rets[j].push(t.returns[k].clone());
+            }
+        }
+        if cfg.env == EnvKind::RiskyChain {
+            for (k, &j) in ok.iter().enumerate() {
+                policies[j] = chain_policy(cfg.hidden as usize, &params[k], &cfg.chain);
             }
         }
     }
     let wall = (wall + t0.elapsed()).as_secs_f64() / outs.len() as f64;
     outs.into_iter()
         .zip(tests)
+        .zip(test_rets)
+        .zip(policies)
         .zip(test_steps)
-        .map(|(((i, o), t), ts)| {
+        .map(|(((((i, o), t), tr), pol), ts)| {
             let s = &specs[i];
             RunRecord {
                 run_id: s.run_id,
@@ -268,7 +285,10 @@ fn test_outcomes<const L: usize>(
                 config: s.config.clone(),
                 status: o.status,
                 train_lengths: o.lengths,
+                train_returns: o.returns,
                 test_lengths: t,
+                test_returns: tr,
+                policy: pol,
                 train_env_steps: o.env_steps,
                 test_env_steps: ts,
                 wall_s: wall,

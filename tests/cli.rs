@@ -103,7 +103,7 @@ fn shards_union_equals_full_run_and_status_reports() {
     );
     assert!(String::from_utf8_lossy(&st.stdout).contains("15 of 15 runs committed"));
     // Shards into separate directories, read together, give the same rows.
-    let mut union = vec![Vec::new(), Vec::new(), Vec::new()];
+    let mut union = vec![Vec::new(); 4];
     for i in 0..2 {
         let dir = t.path().join(format!("s{i}"));
         ok(&run_into(&g, &dir, &["--shard", &format!("{i}/2")]));

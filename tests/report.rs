@@ -733,6 +733,16 @@ fn reads_a_dataset_written_by_the_store() {
             let diverged = spec.config.beta == 0.01
                 && spec.config.baseline == Baseline::BatchMean
                 && spec.config.seed == 2;
+            let train: Vec<u32> = (0..if diverged { 10 } else { 40 })
+                .map(|e| fake_len(id, 99, e))
+                .collect();
+            let test: Vec<Vec<u32>> = if diverged {
+                Vec::new()
+            } else {
+                (0..2)
+                    .map(|m| (0..30).map(|e| fake_len(id, m, e)).collect())
+                    .collect()
+            };
             RunRecord {
                 run_id: id,
                 axis_values: spec.axis_values.clone(),
@@ -741,16 +751,14 @@ fn reads_a_dataset_written_by_the_store() {
                 } else {
                     Status::Ok
                 },
-                train_lengths: (0..if diverged { 10 } else { 40 })
-                    .map(|e| fake_len(id, 99, e))
+                train_lengths: train.clone(),
+                train_returns: train.iter().map(|&l| l as f64).collect(),
+                test_returns: test
+                    .iter()
+                    .map(|m| m.iter().map(|&l| l as f64).collect())
                     .collect(),
-                test_lengths: if diverged {
-                    Vec::new()
-                } else {
-                    (0..2)
-                        .map(|m| (0..30).map(|e| fake_len(id, m, e)).collect())
-                        .collect()
-                },
+                test_lengths: test,
+                policy: Vec::new(),
                 config: spec.config,
                 train_env_steps: 0,
                 test_env_steps: 0,

@@ -3,7 +3,7 @@
 //! Regenerate with `RSEM_BLESS=1 cargo test --release --test schema`.
 
 use rsem::grid::Grid;
-use rsem::store::schema::{runs_schema, test_returns_schema, train_curves_schema};
+use rsem::store::schema::{policy_schema, runs_schema, test_returns_schema, train_curves_schema};
 
 fn describe(title: &str, s: &arrow_schema::Schema) -> String {
     let mut out = format!("[{title}]\n");
@@ -29,6 +29,16 @@ fn schemas_match_golden_file() {
             &test_returns_schema(&wide),
         ),
         describe("runs", &runs_schema()),
+        describe(
+            "policy (risky_chain grid with a baseline axis)",
+            &policy_schema(
+                &Grid::parse(
+                    "name: c\nconfig:\n  env: risky_chain\ngrid:\n  baseline: [none, critic]\n",
+                    "c.yaml",
+                )
+                .unwrap(),
+            ),
+        ),
     ]
     .join("\n");
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden/schema.txt");

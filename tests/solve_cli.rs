@@ -1,7 +1,7 @@
 //! `rsem solve` through the binary: a tiny risky_chain grid is solved, printed (the same
 //! policies as `rsem::solve` called directly) and written as readable Parquet; bad chain
-//! values and foreign keys are refused (exit 2, file:line:col, nothing written); `rsem run`
-//! refuses risky_chain (training not wired yet); the defaults' switch points.
+//! values and foreign keys are refused (exit 2, file:line:col, nothing written); the
+//! defaults' switch points. (Training on risky_chain: `tests/chain_training.rs`.)
 
 mod common;
 use arrow_array::cast::AsArray;
@@ -208,25 +208,6 @@ fn rsem_solve_refuses_a_cartpole_grid() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("env: risky_chain"), "{err}");
-    assert!(!out.exists());
-}
-
-#[test]
-fn rsem_run_refuses_risky_chain_until_training_is_wired() {
-    let t = tempfile::tempdir().unwrap();
-    let g = grid_file(
-        t.path(),
-        "chain.yaml",
-        "name: chain\nconfig:\n  env: risky_chain\n",
-    );
-    let out = t.path().join("o");
-    let o = rsem(&["run", &g, "--out", &out.display().to_string()]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("risky_chain training is not implemented yet"),
-        "{err}"
-    );
     assert!(!out.exists());
 }
 

@@ -10,7 +10,7 @@
 //! resolved config), `runs.parquet` (a copy of `runs/`, checked by `rsem status`).
 //! Only committed parts are read, after verifying their checksums.
 
-use super::{read_manifest, verify_parts, Refused, TABLES};
+use super::{read_manifest, verify_parts, Refused, ALL_TABLES, POLICY};
 use anyhow::{bail, Context, Result};
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float64Type, UInt32Type, UInt64Type};
@@ -75,6 +75,7 @@ fn key_columns(table: &str) -> &'static [&'static str] {
     match table {
         "test_returns" => &["model", "test_episode"],
         "train_curves" => &["episode"],
+        "policy" => &["state"],
         _ => &[],
     }
 }
@@ -112,6 +113,10 @@ fn load_table(dir: &Path, table: &str, parts: &[String]) -> Result<Table> {
     };
     for part in parts {
         let p = dir.join(table).join(format!("{part}.parquet"));
+        // Only parts of runs with policies have a `policy` file (verified beforehand).
+        if table == POLICY && !p.exists() {
+            continue;
+        }
         let f = std::fs::File::open(&p).with_context(|| format!("cannot read {}", p.display()))?;
         let reader = ParquetRecordBatchReaderBuilder::try_new(f)
             .and_then(|b| b.build())
@@ -199,7 +204,7 @@ pub fn diff(a: &Path, b: &Path, max: usize) -> Result<DiffOutcome> {
             out.first.push(line);
         }
     };
-    for table in TABLES {
+    for table in ALL_TABLES {
         let (ta, tb) = (load_table(a, table, &pa)?, load_table(b, table, &pb)?);
         for (t, d) in [(&ta, a), (&tb, b)] {
             for k in &t.duplicates {
@@ -273,6 +278,9 @@ pub fn diff(a: &Path, b: &Path, max: usize) -> Result<DiffOutcome> {
                     b.display()
                 ),
             );
+        }
+        if table == POLICY && ta.rows.is_empty() && tb.rows.is_empty() {
+            continue; // neither has policies (cart-pole)
         }
         out.summary
             .push(if rows_differ == 0 && ta.rows.len() == tb.rows.len() {

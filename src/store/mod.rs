@@ -6,6 +6,7 @@
 //!   (compared as parsed grids, so formatting, comments and the id do not matter);
 //! - `test_returns/<part>.parquet`, `train_curves/<part>.parquet`, `runs/<part>.parquet` —
 //!   the three tables, flat directories, β and seed as typed columns inside the files;
+//!   `policy/<part>.parquet` as well for environments with a small state set (risky_chain);
 //! - `manifest/<part>.json` — the commit record of a part: which runs it holds, the dataset
 //!   id it was committed to, and the size and XXH64 checksum of each of its three files;
 //! - `runs.parquet` — all `runs/` rows in one file, written when the dataset is complete;
@@ -47,8 +48,32 @@ use std::fs::{self, File};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// The three tables, by directory name.
+/// The three tables every dataset has, by directory name.
 pub const TABLES: [&str; 3] = ["test_returns", "train_curves", "runs"];
+
+/// The table only environments with a small state set write (risky_chain's trained
+/// π(run | position), [`schema::policy_schema`]); a part has a file there only when its
+/// runs have policies, and its manifest entry then lists it.
+pub const POLICY: &str = "policy";
+
+/// Every table directory a dataset may have.
+pub const ALL_TABLES: [&str; 4] = ["test_returns", "train_curves", "runs", POLICY];
+
+/// The tables of committed part `e`: the three, plus `policy` where its entry lists a
+/// file there (or, for entries without checksums, where one exists).
+pub fn part_tables(dir: &Path, e: &ManifestEntry) -> Vec<&'static str> {
+    let mut t = TABLES.to_vec();
+    if e.files.contains_key(POLICY)
+        || (e.files.is_empty()
+            && dir
+                .join(POLICY)
+                .join(format!("{}.parquet", e.part))
+                .exists())
+    {
+        t.push(POLICY);
+    }
+    t
+}
 
 /// A part's commit record.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -97,12 +122,13 @@ pub struct Dataset {
 }
 
 /// Names rsem creates inside a dataset directory.
-const OWN_NAMES: [&str; 11] = [
+const OWN_NAMES: [&str; 12] = [
     "grid.yaml",
     "manifest",
     "test_returns",
     "train_curves",
     "runs",
+    POLICY,
     "runs.parquet",
     "report",
     "quarantine",
@@ -219,7 +245,7 @@ pub fn verify_parts(dir: &Path, entries: &[ManifestEntry]) -> (Vec<BadPart>, usi
         if e.files.is_empty() {
             unverifiable += 1;
         }
-        for t in TABLES {
+        for t in part_tables(dir, e) {
             let p = dir.join(t).join(format!("{}.parquet", e.part));
             let want = e.files.get(t);
             match (checksum_file(&p), want) {
@@ -505,7 +531,7 @@ impl Dataset {
             fs::rename(&m, q.join(format!("{}.json", b.part)))
                 .with_context(|| format!("cannot move {} to {}", m.display(), q.display()))?;
             fsync_dir(&self.dir.join("manifest"))?;
-            for t in TABLES {
+            for t in ALL_TABLES {
                 let p = self.dir.join(t).join(format!("{}.parquet", b.part));
                 if p.exists() {
                     fs::rename(&p, q.join(format!("{t}-{}.parquet", b.part))).with_context(
@@ -599,7 +625,7 @@ impl Dataset {
     }
 
     fn has_parts(&self) -> Result<bool> {
-        for t in TABLES.iter().chain(&["manifest"]) {
+        for t in ALL_TABLES.iter().chain(&["manifest"]) {
             let d = self.dir.join(t);
             if d.is_dir() && fs::read_dir(&d)?.next().is_some() {
                 return Ok(true);
@@ -609,7 +635,7 @@ impl Dataset {
     }
 
     fn wipe(&self) -> Result<()> {
-        for t in TABLES
+        for t in ALL_TABLES
             .iter()
             .chain(&["manifest", ".tmp", "report", "quarantine"])
         {
@@ -637,8 +663,12 @@ impl Dataset {
     fn remove_orphans(&self) -> Result<()> {
         let parts: std::collections::HashSet<String> =
             self.manifest()?.into_iter().map(|e| e.part).collect();
-        for t in TABLES {
-            for e in fs::read_dir(self.dir.join(t))? {
+        for t in ALL_TABLES {
+            let d = self.dir.join(t);
+            if !d.is_dir() {
+                continue;
+            }
+            for e in fs::read_dir(d)? {
                 let p = e?.path();
                 let stem = p.file_stem().map(|s| s.to_string_lossy().to_string());
                 if stem.is_some_and(|s| !parts.contains(&s)) {
@@ -749,6 +779,15 @@ impl Dataset {
             ),
             ("runs", schema::runs_batch(&fresh)),
         ];
+        let policy = schema::policy_batch(&self.grid, &fresh);
+        let batches: Vec<(&str, RecordBatch)> = batches
+            .into_iter()
+            .chain(policy.map(|b| (POLICY, b)))
+            .collect();
+        if batches.len() > TABLES.len() {
+            let d = self.dir.join(POLICY);
+            fs::create_dir_all(&d).with_context(|| format!("cannot create {}", d.display()))?;
+        }
         let mut files = BTreeMap::new();
         for (table, b) in &batches {
             let f = self.write_parquet(&tmp.join(format!("{table}-{part}.parquet")), table, b)?;

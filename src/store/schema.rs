@@ -62,6 +62,43 @@ pub fn train_curves_schema(grid: &Grid) -> SchemaRef {
     Arc::new(Schema::new(f))
 }
 
+/// `policy`: one row per (run, state) of an environment with a small state set
+/// (risky_chain: positions 0 … n−1): the trained policy's probability of action 1 (*run*)
+/// there. Diverged runs have no rows.
+pub fn policy_schema(grid: &Grid) -> SchemaRef {
+    let mut f = vec![Field::new("run_id", DataType::UInt64, false)];
+    f.extend(axis_fields(grid));
+    f.extend([
+        Field::new("state", DataType::UInt32, false),
+        Field::new("p_action", DataType::Float64, false),
+    ]);
+    Arc::new(Schema::new(f))
+}
+
+/// Rows of `policy` for these records (`None` when none of them has a policy, e.g. a
+/// cart-pole grid: the table is then not written).
+pub fn policy_batch(grid: &Grid, recs: &[RunRecord]) -> Option<RecordBatch> {
+    if recs.iter().all(|r| r.policy.is_empty()) {
+        return None;
+    }
+    let mut run_id = UInt64Builder::new();
+    let mut axes = AxisCols::new(grid);
+    let (mut state, mut p) = (UInt32Builder::new(), Float64Builder::new());
+    for r in recs {
+        let n = r.policy.len();
+        run_id.append_value_n(r.run_id, n);
+        axes.append(r, n);
+        for (s, &v) in r.policy.iter().enumerate() {
+            state.append_value(s as u32);
+            p.append_value(v);
+        }
+    }
+    let mut cols: Vec<ArrayRef> = vec![Arc::new(run_id.finish())];
+    cols.extend(axes.finish());
+    cols.extend([Arc::new(state.finish()) as ArrayRef, Arc::new(p.finish())]);
+    Some(RecordBatch::try_new(policy_schema(grid), cols).expect("schema matches"))
+}
+
 /// `runs`: one row per run, every resolved hyperparameter.
 pub fn runs_schema() -> SchemaRef {
     use DataType::*;
@@ -175,17 +212,17 @@ impl AxisCols {
     }
 }
 
-/// Episode index, return and length columns of one run's episodes (reward is +1 per
-/// step, so the return is the length).
+/// Episode index, return and length columns of one run's episodes.
 fn append_episodes(
     lens: &[u32],
+    rets: &[f64],
     ep: &mut UInt32Builder,
     ret: &mut Float64Builder,
     len: &mut UInt32Builder,
 ) {
-    for (e, &l) in lens.iter().enumerate() {
+    for (e, (&l, &r)) in lens.iter().zip(rets).enumerate() {
         ep.append_value(e as u32);
-        ret.append_value(l as f64);
+        ret.append_value(r);
         len.append_value(l);
     }
 }
@@ -205,7 +242,7 @@ pub fn test_returns_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
     let mut mf = Float64Builder::new();
     let mut ret = Float64Builder::new();
     for r in recs {
-        for (m, lens) in r.test_lengths.iter().enumerate() {
+        for (m, (lens, rets)) in r.test_lengths.iter().zip(&r.test_returns).enumerate() {
             let n = lens.len();
             let phys = &r.config.test_models[m];
             run_id.append_value_n(r.run_id, n);
@@ -215,7 +252,7 @@ pub fn test_returns_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
             mp.append_value_n(phys.masspole, n);
             mc.append_value_n(phys.masscart, n);
             mf.append_value_n(phys.force_mag, n);
-            append_episodes(lens, &mut ep, &mut ret, &mut len);
+            append_episodes(lens, rets, &mut ep, &mut ret, &mut len);
         }
     }
     let mut cols: Vec<ArrayRef> = vec![Arc::new(run_id.finish())];
@@ -243,7 +280,13 @@ pub fn train_curves_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
         let n = r.train_lengths.len();
         run_id.append_value_n(r.run_id, n);
         axes.append(r, n);
-        append_episodes(&r.train_lengths, &mut ep, &mut ret, &mut len);
+        append_episodes(
+            &r.train_lengths,
+            &r.train_returns,
+            &mut ep,
+            &mut ret,
+            &mut len,
+        );
     }
     let mut cols: Vec<ArrayRef> = vec![Arc::new(run_id.finish())];
     cols.extend(axes.finish());

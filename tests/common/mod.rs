@@ -80,18 +80,25 @@ pub fn rows(path: &Path, skip: &[&str]) -> Vec<String> {
     out
 }
 
-/// The whole dataset's content (all three tables), independent of part files and row order.
+/// The whole dataset's content (all tables; `policy` empty where the dataset has none),
+/// independent of part files and row order.
 pub fn dataset(dir: &Path) -> Vec<Vec<String>> {
+    let policy = dir.join("policy");
     vec![
         rows(&dir.join("test_returns"), &[]),
         rows(&dir.join("train_curves"), &[]),
         rows(&dir.join("runs"), &["wall_s"]),
+        if policy.is_dir() {
+            rows(&policy, &[])
+        } else {
+            Vec::new()
+        },
     ]
 }
 
 pub fn assert_same_dataset(a: &Path, b: &Path) {
     let (da, db) = (dataset(a), dataset(b));
-    for (t, (x, y)) in ["test_returns", "train_curves", "runs"]
+    for (t, (x, y)) in ["test_returns", "train_curves", "runs", "policy"]
         .iter()
         .zip(da.iter().zip(&db))
     {

@@ -1,0 +1,245 @@
+//! Training and testing on risky_chain through the same trainer, sweep, store and report
+//! as cart-pole: an agent's outcome is that of the agent trained alone in any lane, pack and
+//! on every ISA path; returns are the chain's rewards (−1 per step, −F on a fall); the
+//! `policy` table holds π(run | position) exactly as the agents act; datasets are identical
+//! for any thread count; `normalize` is refused on the chain.
+
+mod common;
+use common::*;
+use rsem::config::{RunConfig, Status};
+use rsem::em::{train_pack_on, Agent};
+use rsem::evaluate::{chain_policy, test_env_on, EnvTestSpec, TestModel};
+use rsem::grid::Grid;
+use rsem::risky_chain::Chain;
+use rsem::simd::Isa;
+
+fn chain_config(extra: &str) -> RunConfig {
+    let text = format!(
+        "name: c\nconfig:\n  env: risky_chain\n  gamma: 1.0\n  train_episodes: 120\n{extra}"
+    );
+    Grid::parse(&text, "c.yaml")
+        .unwrap()
+        .runs()
+        .next()
+        .unwrap()
+        .config
+}
+
+fn agents() -> Vec<Agent> {
+    let betas = [-0.3, -0.03, 0.0, 0.01, 0.1, 0.3];
+    (0..20)
+        .map(|i| Agent {
+            seed: 100 + i as u64,
+            beta: betas[i % betas.len()],
+        })
+        .collect()
+}
+
+type Bits = (Vec<u32>, Vec<u64>, Status, Vec<u64>, u64);
+
+fn bits(o: &rsem::em::TrainOutcome) -> Bits {
+    (
+        o.lengths.clone(),
+        o.returns.iter().map(|r| r.to_bits()).collect(),
+        o.status,
+        o.params.iter().map(|p| p.to_bits()).collect(),
+        o.env_steps,
+    )
+}
+
+/// Each episode's return is −(steps) when it reached the goal or was truncated, and
+/// −(steps − 1) − F when its last step was a fall.
+fn is_chain_return(ret: f64, len: u32, c: &Chain, max_steps: u32) -> bool {
+    let walked = -(len as f64);
+    let fell = -((len - 1) as f64) - c.fall_penalty;
+    (ret == walked && len <= c.chain_length.min(max_steps)) || ret == fell
+}
+
+#[test]
+fn chain_agent_in_a_queue_equals_the_agent_alone_on_every_isa_path() {
+    for baseline in ["none", "critic", "batch_mean\n  episodes_per_iter: 4"] {
+        let cfg = chain_config(&format!("  baseline: {baseline}\n"));
+        let a = agents();
+        let queue = train_pack_on::<16>(Isa::Portable, &cfg, &a);
+        for (i, ag) in a.iter().enumerate() {
+            let alone = train_pack_on::<1>(Isa::Portable, &cfg, &[*ag]);
+            assert_eq!(bits(&queue[i]), bits(&alone[0]), "{baseline}: agent {i}");
+        }
+        for isa in Isa::ALL.into_iter().filter(|i| i.available()) {
+            let got = train_pack_on::<16>(isa, &cfg, &a);
+            for (g, w) in got.iter().zip(&queue) {
+                assert_eq!(bits(g), bits(w), "{baseline}: {isa:?}");
+            }
+        }
+        for o in &queue {
+            assert_eq!(o.lengths.len(), 120);
+            assert_eq!(
+                o.env_steps,
+                o.lengths.iter().map(|&l| l as u64).sum::<u64>()
+            );
+            for (&r, &l) in o.returns.iter().zip(&o.lengths) {
+                assert!(is_chain_return(r, l, &cfg.chain, cfg.max_steps), "{r} {l}");
+            }
+        }
+        // Training learned something β-dependent: not every agent ends with the same
+        // parameters as its seed-mate of another β.
+        assert_ne!(queue[0].params, queue[6].params);
+    }
+}
+
+fn spec<'a>(
+    cfg: &'a RunConfig,
+    params: &'a [Vec<f64>],
+    seeds: &'a [u64],
+    greedy: bool,
+) -> EnvTestSpec<'a> {
+    EnvTestSpec {
+        hidden: cfg.hidden as usize,
+        params,
+        seeds,
+        model: TestModel::Chain(&cfg.chain),
+        model_index: 0,
+        episodes: 50,
+        max_steps: cfg.max_steps,
+        greedy,
+    }
+}
+
+#[test]
+fn chain_test_runs_are_the_same_on_every_isa_path_and_in_any_pack() {
+    let cfg = chain_config("");
+    let a = agents();
+    let outs = train_pack_on::<16>(Isa::Portable, &cfg, &a[..16]);
+    let params: Vec<Vec<f64>> = outs.iter().map(|o| o.params.clone()).collect();
+    let seeds: Vec<u64> = a[..16].iter().map(|x| x.seed).collect();
+    for greedy in [false, true] {
+        let want = test_env_on::<16>(Isa::Portable, &spec(&cfg, &params, &seeds, greedy));
+        for isa in Isa::ALL.into_iter().filter(|i| i.available()) {
+            assert_eq!(
+                test_env_on::<16>(isa, &spec(&cfg, &params, &seeds, greedy)),
+                want
+            );
+        }
+        for l in [0, 7, 15] {
+            let one = test_env_on::<1>(
+                Isa::Portable,
+                &spec(&cfg, &params[l..l + 1], &seeds[l..l + 1], greedy),
+            );
+            assert_eq!(one.lengths[0], want.lengths[l]);
+            assert_eq!(one.returns[0], want.returns[l]);
+        }
+        for (rets, lens) in want.returns.iter().zip(&want.lengths) {
+            assert_eq!(rets.len(), 50);
+            for (&r, &l) in rets.iter().zip(lens) {
+                assert!(is_chain_return(r, l, &cfg.chain, cfg.max_steps), "{r} {l}");
+            }
+        }
+    }
+}
+
+/// With no falls (p = 0) a greedy episode is deterministic: from 0, run (+2) where
+/// π(run | pos) > ½, else walk (+1). The test runs must follow exactly that path, so the
+/// policy table's probabilities are the ones the agents act with.
+#[test]
+fn policy_table_probabilities_are_the_ones_the_agents_act_with() {
+    let cfg = chain_config("  fall_prob: 0.0\n");
+    let a = agents();
+    let outs = train_pack_on::<16>(Isa::Portable, &cfg, &a[..16]);
+    for (o, ag) in outs.iter().zip(&a) {
+        let p = chain_policy(cfg.hidden as usize, &o.params, &cfg.chain);
+        assert_eq!(p.len(), 10);
+        assert!(p.iter().all(|&v| v > 0.0 && v < 1.0), "{p:?}");
+        let (mut pos, mut steps) = (0u32, 0u32);
+        while pos < 10 {
+            pos = (pos + if p[pos as usize] > 0.5 { 2 } else { 1 }).min(10);
+            steps += 1;
+        }
+        let t = test_env_on::<1>(
+            Isa::Portable,
+            &EnvTestSpec {
+                hidden: cfg.hidden as usize,
+                params: std::slice::from_ref(&o.params),
+                seeds: &[ag.seed],
+                model: TestModel::Chain(&cfg.chain),
+                model_index: 0,
+                episodes: 3,
+                max_steps: cfg.max_steps,
+                greedy: true,
+            },
+        );
+        assert_eq!(t.lengths[0], vec![steps; 3], "seed {}", ag.seed);
+        assert_eq!(t.returns[0], vec![-(steps as f64); 3]);
+    }
+}
+
+#[test]
+fn chain_sweep_through_the_binary_is_the_same_for_any_thread_count() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(
+        t.path(),
+        "chain.yaml",
+        "name: chain\nconfig:\n  env: risky_chain\n  gamma: 1.0\n  train_episodes: 200\n\
+         grid:\n  beta: [-0.3, 0.0, 0.1]\n  baseline: [none, critic]\n  seeds: 3\n\
+         test:\n  episodes: 40\n",
+    );
+    let mut dirs = Vec::new();
+    for threads in ["1", "2"] {
+        let out = t.path().join(format!("o{threads}"));
+        let o = rsem(&[
+            "run",
+            &g,
+            "--out",
+            &out.display().to_string(),
+            "--threads",
+            threads,
+            "--quiet",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        dirs.push(out);
+    }
+    assert_same_dataset(&dirs[0], &dirs[1]);
+    let d = dataset(&dirs[0]);
+    // 18 runs × 10 positions, 18 × 40 test episodes, 18 × 200 training episodes.
+    assert_eq!(d[3].len(), 180, "policy rows");
+    assert_eq!(d[0].len(), 720, "test_returns rows");
+    assert_eq!(d[1].len(), 3600, "train_curves rows");
+    let o = rsem(&[
+        "diff",
+        &dirs[0].display().to_string(),
+        &dirs[1].display().to_string(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{out}");
+    assert!(out.contains("policy: 180 rows equal"), "{out}");
+    // status verifies the policy parts too: a flipped byte is named.
+    let part = std::fs::read_dir(dirs[1].join("policy"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let mut bytes = std::fs::read(&part).unwrap();
+    bytes[10] ^= 0x40;
+    std::fs::write(&part, bytes).unwrap();
+    let o = rsem(&["status", &dirs[1].display().to_string()]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(3), "{out}");
+    assert!(out.contains(&part.display().to_string()), "{out}");
+}
+
+#[test]
+fn normalize_is_refused_on_the_chain_with_a_location() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(
+        t.path(),
+        "chain.yaml",
+        "name: chain\nconfig:\n  env: risky_chain\n  normalize: true\n",
+    );
+    let out = t.path().join("o");
+    let o = rsem(&["run", &g, "--out", &out.display().to_string()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("chain.yaml:4:"), "{err}");
+    assert!(err.contains("normalize"), "{err}");
+    assert!(!out.exists());
+}
