@@ -116,9 +116,10 @@ pub enum Cmd {
         /// Moving window over test runs (the paper's Fig. 2 uses 20).
         #[arg(long, default_value_t = 20)]
         window: usize,
-        /// Count test runs with return strictly below this.
-        #[arg(long, default_value_t = 150.0, allow_hyphen_values = true)]
-        threshold: f64,
+        /// Count test runs with return strictly below this [default: 150 on cart-pole;
+        /// −chain_length on risky_chain, i.e. count the falls].
+        #[arg(long, allow_hyphen_values = true)]
+        threshold: Option<f64>,
         /// Group by these axes [default: every axis but seed].
         #[arg(long, num_args = 1..)]
         by: Vec<String>,
@@ -345,6 +346,9 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             x,
             quiet,
         } => {
+            let threshold = threshold
+                .or_else(|| crate::report::chain::default_threshold(&dir))
+                .unwrap_or(150.0);
             check_report_args(&dir, sigma, window, threshold, &by, reps)?;
             if let Some(b) = ce_beta.iter().find(|b| !b.is_finite()) {
                 return Err(bad_input(format!("--ce-beta {b}: values must be finite")));

@@ -211,6 +211,7 @@ fn chain_sweep_through_the_binary_is_the_same_for_any_thread_count() {
     let out = String::from_utf8_lossy(&o.stdout);
     assert_eq!(o.status.code(), Some(0), "{out}");
     assert!(out.contains("policy: 180 rows equal"), "{out}");
+    check_learned_vs_exact_report(&dirs[0]);
     // status verifies the policy parts too: a flipped byte is named.
     let part = std::fs::read_dir(dirs[1].join("policy"))
         .unwrap()
@@ -242,4 +243,104 @@ fn normalize_is_refused_on_the_chain_with_a_location() {
     assert!(err.contains("chain.yaml:4:"), "{err}");
     assert!(err.contains("normalize"), "{err}");
     assert!(!out.exists());
+}
+
+/// (β, baseline) → run id → (state, p_action) rows.
+type PolicyRows = std::collections::BTreeMap<
+    (String, String),
+    std::collections::BTreeMap<String, Vec<(u32, f64)>>,
+>;
+
+/// `rsem report` on a chain dataset: the learned-vs-exact section, its CSV (agreement and
+/// P(run) recomputed here from the policy table), the figures, the chain's default
+/// threshold (−n: count the falls) and its worst return for diverged runs.
+fn check_learned_vs_exact_report(dir: &std::path::Path) {
+    use rsem::solve::{policy_string, solve};
+    let o = rsem(&["report", &dir.display().to_string(), "--reps", "200"]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{out}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(out.contains("threshold=-10 "), "{out}");
+    let md = std::fs::read_to_string(dir.join("report/report.md")).unwrap();
+    assert!(md.contains("## Learned vs exact (risky_chain)"), "{md}");
+    for f in [
+        "fig-chain-vs-exact",
+        "fig-chain-policy-1",
+        "fig-chain-policy-3",
+    ] {
+        assert!(dir.join(format!("report/{f}.png")).is_file(), "{f}");
+        assert!(md.contains(&format!("![]({f}.png)")), "{f}");
+    }
+    let csv = std::fs::read_to_string(dir.join("report/learned_vs_exact.csv")).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
+    // The policy table by hand: (beta, baseline) → per-run p_action vectors.
+    let mut pol: PolicyRows = Default::default();
+    for row in rows(&dir.join("policy"), &[]) {
+        // run_id, beta, seed, baseline, state, p_action
+        let c: Vec<&str> = row.split(',').collect();
+        pol.entry((c[1].to_string(), c[3].to_string()))
+            .or_default()
+            .entry(c[0].to_string())
+            .or_default()
+            .push((c[4].parse().unwrap(), c[5].parse().unwrap()));
+    }
+    let c = Chain::default();
+    let mut n_rows = 0;
+    for line in lines {
+        n_rows += 1;
+        let v: Vec<&str> = line.split(',').collect();
+        let beta: f64 = v[col("beta")].parse().unwrap();
+        let exact = solve(&c, 200, beta, 0.05);
+        assert_eq!(v[col("exact_policy")], policy_string(&exact.run));
+        assert_eq!(v[col("ce_exact")].parse::<f64>().unwrap(), exact.ce);
+        let key = pol
+            .iter()
+            .find(|((b, bl), _)| b.parse::<f64>().unwrap() == beta && bl == v[col("baseline")])
+            .map(|(_, runs)| runs)
+            .expect("group in the policy table");
+        assert_eq!(v[col("n_seeds")], key.len().to_string());
+        let mut agree = 0.0;
+        let mut p0 = 0.0;
+        for states in key.values() {
+            let mut s = states.clone();
+            s.sort_by_key(|x| x.0);
+            let hits = s
+                .iter()
+                .zip(&exact.run)
+                .filter(|(x, &r)| (x.1 > 0.5) == r)
+                .count();
+            agree += hits as f64 / 10.0;
+            p0 += s[0].1;
+        }
+        let k = key.len() as f64;
+        let got: f64 = v[col("agreement_mean")].parse().unwrap();
+        assert!((got - agree / k).abs() < 1e-12, "{got} vs {}", agree / k);
+        let got: f64 = v[col("p_run_0_mean")].parse().unwrap();
+        assert!((got - p0 / k).abs() < 1e-12, "{got} vs {}", p0 / k);
+        let (lo, hi): (f64, f64) = (
+            v[col("agreement_lo")].parse().unwrap(),
+            v[col("agreement_hi")].parse().unwrap(),
+        );
+        assert!(lo <= agree / k + 1e-12 && agree / k <= hi + 1e-12);
+    }
+    assert_eq!(n_rows, 6);
+}
+
+#[test]
+fn worst_chain_return_is_a_fall_on_the_last_possible_step() {
+    use rsem::report::chain::worst_chain_return;
+    let c = Chain::default();
+    assert_eq!(worst_chain_return(&c, 200), -9.0 - 14.5);
+    assert_eq!(worst_chain_return(&c, 3), -2.0 - 14.5);
+    let soft = Chain {
+        fall_penalty: 0.5,
+        ..c
+    };
+    assert_eq!(worst_chain_return(&soft, 200), -10.0);
 }

@@ -938,6 +938,45 @@ pub fn load(dir: &Path) -> Result<Dataset> {
     })
 }
 
+/// The committed `policy` table of a dataset (risky_chain): run_id → π(run | state) for
+/// states 0, 1, …; empty when the dataset has no policy table. A run whose states are not
+/// exactly 0 … n−1, once each, is an error naming the file.
+pub fn load_policy(dir: &Path) -> Result<HashMap<u64, Vec<f64>>> {
+    let committed = committed_parts(dir)?;
+    let mut orphans = 0;
+    let mut cells: HashMap<u64, Vec<(u64, f64)>> = HashMap::new();
+    for path in part_files(&dir.join(crate::store::POLICY), &committed, &mut orphans)? {
+        open(&path)?.read(&["run_id", "state", "p_action"], |batch, path| {
+            let ids = u64_values(batch, "run_id", path)?;
+            let states = u64_values(batch, "state", path)?;
+            let ps = f64_values(batch, "p_action", path)?;
+            for ((&id, &s), &p) in ids.iter().zip(&states).zip(&ps) {
+                if !(0.0..=1.0).contains(&p) {
+                    bail!(
+                        "{}: run {id} state {s}: p_action {p} is not a probability",
+                        path.display()
+                    );
+                }
+                cells.entry(id).or_default().push((s, p));
+            }
+            Ok(())
+        })?;
+    }
+    let mut out = HashMap::new();
+    for (id, mut c) in cells {
+        c.sort_by_key(|x| x.0);
+        if c.iter().enumerate().any(|(i, x)| x.0 != i as u64) {
+            bail!(
+                "{}: run {id}'s policy rows are not the states 0..{} once each",
+                dir.join(crate::store::POLICY).display(),
+                c.len()
+            );
+        }
+        out.insert(id, c.into_iter().map(|x| x.1).collect());
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -127,6 +127,7 @@
 //!   `ref` = this row is a β = 0 reference group. `diff_vs_beta0` and
 //!   `p_improve` columns are present only when some group has β = 0.
 
+pub mod chain;
 pub mod load;
 pub mod plot;
 pub mod render;
@@ -245,6 +246,9 @@ pub fn worst_return(ds: &load::Dataset, opts: &ReportOptions) -> Result<f64> {
     }
     if is_cartpole(ds) {
         return Ok(0.0);
+    }
+    if chain::is_chain_dataset(&ds.dir) {
+        return chain::dataset_worst_return(&ds.dir);
     }
     bail!(
         "{}: the worst possible return of environment `{}` is unknown: pass --worst-return \
@@ -529,7 +533,16 @@ pub fn run_report(opts: &ReportOptions) -> Result<ReportSummary> {
         &summary.out_dir,
     )?;
     summary.figures = figs.iter().map(|f| f.png.clone()).collect();
-    let md = render::report_md(opts, &ds, &grouping, &summary, &tables, &figs, worst);
+    let mut md = render::report_md(opts, &ds, &grouping, &summary, &tables, &figs, worst);
+    if let Some(c) = chain::learned_vs_exact(&ds, opts, &summary.out_dir)? {
+        md.push('\n');
+        md.push_str(&c.md);
+        summary.table.push('\n');
+        summary.table.push_str(&c.md);
+        summary
+            .figures
+            .extend(c.figures.iter().map(|f| f.0.clone()));
+    }
     write(&summary.report_md, &md)?;
 
     if !opts.quiet {
