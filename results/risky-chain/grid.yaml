@@ -1,0 +1,156 @@
+dataset_id: 1688ec59f779d572c12a109a9d8ca652
+name: risky-chain
+description: risky_chain, beta in {0, +-0.01, +-0.03, +-0.1, +-0.3} x baseline {none, critic} x 100 seeds, gamma 1
+base:
+  seed: 0
+  beta: 0.0
+  max_steps: 200
+  hidden: 16
+  gamma: 1.0
+  optimizer: adam
+  lr: 0.01
+  schedule: inverse
+  lr_decay: 0.001
+  schedule_unit: iteration
+  adam_beta1: 0.9
+  adam_beta2: 0.999
+  adam_eps: 1e-8
+  episodes_per_iter: 1
+  m_steps: 1
+  train_episodes: 3000
+  weighting: reward_to_go
+  normalize: false
+  reduce: sum
+  baseline: none
+  train_model:
+    gravity: 9.8
+    masscart: 1.0
+    masspole: 0.1
+    length: 0.5
+    force_mag: 10.0
+    tau: 0.02
+  test_episodes: 1000
+  test_greedy: false
+  test_models:
+  - gravity: 9.8
+    masscart: 1.0
+    masspole: 0.1
+    length: 0.5
+    force_mag: 10.0
+    tau: 0.02
+  env: risky_chain
+axes:
+- - beta
+  - - -0.3
+    - -0.1
+    - -0.03
+    - -0.01
+    - 0.0
+    - 0.01
+    - 0.03
+    - 0.1
+    - 0.3
+- - baseline
+  - - none
+    - critic
+seeds:
+- 0
+- 1
+- 2
+- 3
+- 4
+- 5
+- 6
+- 7
+- 8
+- 9
+- 10
+- 11
+- 12
+- 13
+- 14
+- 15
+- 16
+- 17
+- 18
+- 19
+- 20
+- 21
+- 22
+- 23
+- 24
+- 25
+- 26
+- 27
+- 28
+- 29
+- 30
+- 31
+- 32
+- 33
+- 34
+- 35
+- 36
+- 37
+- 38
+- 39
+- 40
+- 41
+- 42
+- 43
+- 44
+- 45
+- 46
+- 47
+- 48
+- 49
+- 50
+- 51
+- 52
+- 53
+- 54
+- 55
+- 56
+- 57
+- 58
+- 59
+- 60
+- 61
+- 62
+- 63
+- 64
+- 65
+- 66
+- 67
+- 68
+- 69
+- 70
+- 71
+- 72
+- 73
+- 74
+- 75
+- 76
+- 77
+- 78
+- 79
+- 80
+- 81
+- 82
+- 83
+- 84
+- 85
+- 86
+- 87
+- 88
+- 89
+- 90
+- 91
+- 92
+- 93
+- 94
+- 95
+- 96
+- 97
+- 98
+- 99
