@@ -251,8 +251,12 @@ proptest! {
             let bf: Vec<f64> = b.iter().flatten().copied().collect();
             prop_assert!(bf.iter().all(|v| v.is_finite()));
             let sum: f64 = bf.iter().sum();
+            // Weights of a strongly negative β can be subnormal (e^{βR} < 2.2e-308), where
+            // each operation rounds to an absolute 2^-1075 rather than a relative 2^-53: allow
+            // that absolute rounding, one per weight and per operation of the baseline.
+            let subnormal_ulp = 4.0 * n * 5e-324 * scale.max(1.0);
             prop_assert!(
-                sum.abs() <= 1e-12 * scale * abs_sum,
+                sum.abs() <= 1e-12 * scale * abs_sum + subnormal_ulp,
                 "{:?}: sum {} vs weights' abs sum {}", baseline, sum, abs_sum
             );
         }
