@@ -13,6 +13,11 @@
 //! Reward is +1 on every step including the terminating one, so an episode's return equals
 //! its length. Physical parameters are a value ([`Physics`]) so agents can be tested under
 //! a varied model (the paper's motivation is model misspecification).
+//!
+//! A test model's [`Convention`] says how a changed `length` enters the dynamics: rsem's
+//! default recomputes `polemass_length = masspole · length` (the physical pole); the
+//! authors' test script sets `env.length` after Gymnasium's constructor has computed
+//! `polemass_length` from the default 0.5, so only the θ̈ denominator sees the new length.
 
 use crate::real::Real;
 use crate::rng::{uniform_f64, Stream};
@@ -35,6 +40,42 @@ pub struct Physics {
     pub length: f64,
     pub force_mag: f64,
     pub tau: f64,
+    /// How `length` enters `polemass_length`. Left out of the serialised form while
+    /// default, so the resolved grids, pack keys and run ids of existing datasets stay.
+    #[serde(skip_serializing_if = "Convention::is_consistent")]
+    pub convention: Convention,
+}
+
+/// How a model's `length` enters the dynamics (test models only; see the module doc).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Convention {
+    /// `polemass_length = masspole · length` (Gymnasium's constructor with this length).
+    #[default]
+    Consistent,
+    /// `polemass_length = masspole · 0.5`: `length` changed after construction, as the
+    /// authors' `run-cartpole-reinforce.py` does for its misspecified tests.
+    LengthOnly,
+}
+
+impl Convention {
+    pub const NAMES: &'static [&'static str] = &["consistent", "length_only"];
+    pub fn is_consistent(&self) -> bool {
+        *self == Convention::Consistent
+    }
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Convention::Consistent => "consistent",
+            Convention::LengthOnly => "length_only",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<Convention> {
+        match s {
+            "consistent" => Some(Convention::Consistent),
+            "length_only" => Some(Convention::LengthOnly),
+            _ => None,
+        }
+    }
 }
 
 impl Default for Physics {
@@ -46,6 +87,7 @@ impl Default for Physics {
             length: 0.5,
             force_mag: 10.0,
             tau: 0.02,
+            convention: Convention::Consistent,
         }
     }
 }
@@ -55,7 +97,20 @@ impl Physics {
         self.masspole + self.masscart
     }
     pub fn polemass_length(&self) -> f64 {
-        self.masspole * self.length
+        match self.convention {
+            Convention::Consistent => self.masspole * self.length,
+            Convention::LengthOnly => self.masspole * Physics::default().length,
+        }
+    }
+
+    /// Same dynamics: two models that differ only in a convention that does not change
+    /// `polemass_length` (e.g. `length_only` at the default length) are one model.
+    pub fn same_dynamics(&self, o: &Physics) -> bool {
+        let strip = |p: &Physics| Physics {
+            convention: Convention::Consistent,
+            ..*p
+        };
+        strip(self) == strip(o) && self.polemass_length() == o.polemass_length()
     }
 }
 

@@ -284,6 +284,10 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
                 let vals: Vec<String> = v.iter().map(|x| x.to_string()).collect();
                 say!("  {k}: {} values [{}]", v.len(), vals.join(", "));
             }
+            for (i, v) in g.variants.iter().enumerate() {
+                let kv: Vec<String> = v.0.iter().map(|(k, x)| format!("{k}: {x}")).collect();
+                say!("  variants[{i}]: {{{}}}", kv.join(", "));
+            }
             let s = &g.seeds;
             let contiguous = s.windows(2).all(|w| w[1] == w[0] + 1);
             if contiguous && s.len() > 3 {

@@ -16,6 +16,18 @@
 //!   models: [{length: 0.3}, {length: 0.5}]   # each agent is tested under every model
 //! ```
 //!
+//! `variants:` (optional) is a list of config overrides taken in product with `grid:`, for
+//! settings that only make sense together (baseline ∈ {none, critic, batch_mean with
+//! N = 8}): every variant sets the same keys (so each run's value of them is what its
+//! variant says, never an implicit default), each such key becomes an axis, and no key is
+//! both a variant key and a `grid:` axis or `config:` key:
+//!
+//! ```yaml
+//! variants:
+//!   - {baseline: none, episodes_per_iter: 1}
+//!   - {baseline: batch_mean, episodes_per_iter: 8}
+//! ```
+//!
 //! Every bad input — unknown or duplicated key, wrong type, non-finite β, zero episodes, γ
 //! outside (0, 1], empty or duplicated axis values, sizes past the limits — is a
 //! [`GridError`] naming the file, line, column, key and value, before anything runs. Past
@@ -29,7 +41,7 @@
 //! positions only for errors). The text is bounded first (size, nesting depth, one
 //! document) so the YAML parser never sees an input it would take long over.
 
-use crate::cartpole::Physics;
+use crate::cartpole::{Convention, Physics};
 use crate::config::{RunConfig, MAX_TEST_EPISODES};
 use serde::de::{self, DeserializeSeed, MapAccess, SeqAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
@@ -215,6 +227,8 @@ enum Origin {
     Config(String),
     /// The `i`-th value of grid axis `KEY`.
     Axis(String, usize),
+    /// `KEY` of the `i`-th variant.
+    Variant(usize, String),
 }
 
 /// Parse context. A check that fails after parsing names an [`Origin`]; the text is then
@@ -418,8 +432,10 @@ fn known_key(k: &str) -> bool {
     kind_of(k).is_some()
 }
 
-/// `config:` — single values, in file order.
-struct PatchSeed<'a>(&'a Ctx);
+/// `config:` — single values, in file order. Also one entry of `variants:` (given the
+/// variants before it): its values carry its index as origin, and it is checked against
+/// the earlier ones where the parser still knows its position.
+struct PatchSeed<'a>(&'a Ctx, Option<&'a [Variant]>);
 
 impl<'de> DeserializeSeed<'de> for PatchSeed<'_> {
     type Value = Vec<(String, Value)>;
@@ -445,7 +461,10 @@ impl<'de> Visitor<'de> for PatchSeed<'_> {
             })?;
             let Some(k) = k else { break };
             let kind = kind_of(&k).expect("known key");
-            let origin = Origin::Config(k.clone());
+            let origin = match self.1 {
+                Some(before) => Origin::Variant(before.len(), k.clone()),
+                None => Origin::Config(k.clone()),
+            };
             let v = m.next_value_seed(ValueSeed {
                 key: &k,
                 kind,
@@ -454,8 +473,45 @@ impl<'de> Visitor<'de> for PatchSeed<'_> {
             })?;
             out.push((k, v));
         }
+        if let Some(before) = self.1 {
+            check_variant(&out, before).map_err(de::Error::custom)?;
+        }
         Ok(out)
     }
+}
+
+/// A variant sets at least one key, the same keys as the first, and differs from each
+/// earlier one.
+fn check_variant(v: &[(String, Value)], before: &[Variant]) -> Result<(), String> {
+    let i = before.len();
+    if v.is_empty() {
+        return Err(format!(
+            "key `variants[{i}]`: an empty variant (set at least one key)"
+        ));
+    }
+    let keys = |p: &[(String, Value)]| {
+        let mut k: Vec<String> = p.iter().map(|(k, _)| k.clone()).collect();
+        k.sort();
+        k
+    };
+    if let Some(first) = before.first() {
+        if keys(v) != keys(&first.0) {
+            return Err(format!(
+                "key `variants[{i}]`: sets {{{}}} but `variants[0]` sets {{{}}}: \
+                 every variant sets the same keys",
+                keys(v).join(", "),
+                keys(&first.0).join(", ")
+            ));
+        }
+    }
+    let same = |w: &Variant| {
+        v.iter()
+            .all(|(k, x)| w.0.iter().any(|(k2, y)| k2 == k && same_value(x, y)))
+    };
+    if let Some(j) = before.iter().position(same) {
+        return Err(format!("key `variants[{i}]`: duplicate of `variants[{j}]`"));
+    }
+    Ok(())
 }
 
 /// Seeds: a count (0..n), a list, or a half-open range; at most [`MAX_RUNS`] of them,
@@ -712,7 +768,7 @@ impl<'de> Visitor<'de> for ModelSeed<'_> {
     fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
         write!(
             f,
-            "a model mapping {{length, masspole, masscart, force_mag}}"
+            "a model mapping {{length, masspole, masscart, force_mag, convention}}"
         )
     }
     fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<Physics, A::Error> {
@@ -724,9 +780,10 @@ impl<'de> Visitor<'de> for ModelSeed<'_> {
                 "length",
                 "force_mag",
                 "tau",
+                "convention",
             ]
         } else {
-            &["length", "masspole", "masscart", "force_mag"]
+            &["length", "masspole", "masscart", "force_mag", "convention"]
         };
         let (known, list) = one_of(names);
         let what = format!("key of `{}`", self.what);
@@ -738,6 +795,22 @@ impl<'de> Visitor<'de> for ModelSeed<'_> {
             list: &list,
             seen: &mut seen,
         })? {
+            if k == "convention" {
+                let c: String = m.next_value()?;
+                p.convention = Convention::from_name(&c).ok_or_else(|| {
+                    de::Error::custom(format!(
+                        "key `{}.convention`: invalid value {c:?}: one of {}",
+                        self.what,
+                        Convention::NAMES.join(", ")
+                    ))
+                })?;
+                if self.what == "train_model" && !p.convention.is_consistent() {
+                    return Err(de::Error::custom(
+                        "key `train_model.convention`: only test models take a convention",
+                    ));
+                }
+                continue;
+            }
             let v = m.next_value_seed(PhysSeed {
                 key: &k,
                 what: self.what,
@@ -750,9 +823,9 @@ impl<'de> Visitor<'de> for ModelSeed<'_> {
                 _ => {} // gravity, tau: checked equal to the fixed value
             }
         }
-        if self.before.contains(&p) {
+        if self.before.iter().any(|b| b.same_dynamics(&p)) {
             return Err(de::Error::custom(format!(
-                "key `{}`: duplicate model (the same as an earlier one)",
+                "key `{}`: duplicate model (the same dynamics as an earlier one)",
                 self.what
             )));
         }
@@ -920,6 +993,81 @@ impl<'de> Visitor<'de> for TestSeed {
     }
 }
 
+/// One entry of `variants:`: config keys set together.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Variant(pub Vec<(String, Value)>);
+
+impl Serialize for Variant {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut m = s.serialize_map(Some(self.0.len()))?;
+        for (k, v) in &self.0 {
+            m.serialize_entry(k, v)?;
+        }
+        m.end()
+    }
+}
+
+impl<'de> Deserialize<'de> for Variant {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = Variant;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                write!(f, "a mapping of configuration keys")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<Variant, A::Error> {
+                let mut v = Vec::new();
+                while let Some(e) = m.next_entry()? {
+                    v.push(e);
+                }
+                Ok(Variant(v))
+            }
+        }
+        d.deserialize_map(V)
+    }
+}
+
+/// `variants:` — a non-empty list of distinct variants that all set the same keys.
+struct VariantsSeed<'a>(&'a Ctx);
+
+impl<'de> DeserializeSeed<'de> for VariantsSeed<'_> {
+    type Value = Vec<Variant>;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Vec<Variant>, D::Error> {
+        d.deserialize_seq(self)
+    }
+}
+
+impl<'de> Visitor<'de> for VariantsSeed<'_> {
+    type Value = Vec<Variant>;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "a list of mappings of configuration keys")
+    }
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<Variant>, A::Error> {
+        let mut out: Vec<Variant> = Vec::new();
+        while let Some(v) = seq.next_element_seed(PatchSeed(self.0, Some(&out)))? {
+            if run_count(&[], out.len() + 1).is_none() {
+                return Err(too_many_runs());
+            }
+            out.push(Variant(v));
+        }
+        if out.is_empty() {
+            return Err(de::Error::custom(
+                "key `variants`: empty list (give at least one variant, or leave it out)",
+            ));
+        }
+        Ok(out)
+    }
+}
+
+/// Equal as configuration values (-0.0 and 0.0 are one value, as in [`ListSeed`]).
+fn same_value(a: &Value, b: &Value) -> bool {
+    match (a, b) {
+        (Value::F64(x), Value::F64(y)) => x + 0.0 == y + 0.0,
+        _ => a == b,
+    }
+}
+
 /// `base:` of a resolved grid: a whole [`RunConfig`], read key by key into the same
 /// patch `config:` gives (so every value passes the same checks).
 struct BaseSeed<'a> {
@@ -1082,8 +1230,11 @@ struct Spec {
     dataset_id: Option<String>,
     config: Vec<(String, Value)>,
     axes: Vec<(String, Vec<Value>)>,
+    variants: Vec<Variant>,
     seeds: Option<Seeds>,
     test: TestOut,
+    /// Read from the resolved form (`DIR/grid.yaml`).
+    resolved: bool,
 }
 
 /// The whole file: the ordinary form (`config:`, `grid:`, `test:`) or the resolved form
@@ -1115,6 +1266,7 @@ impl<'de> Visitor<'de> for TopSeed<'_> {
             "axes",
             "seeds",
             "dataset_id",
+            "variants",
         ];
         let (known, list) = one_of(&names);
         let mut seen = Vec::new();
@@ -1129,7 +1281,7 @@ impl<'de> Visitor<'de> for TopSeed<'_> {
                 "name" => spec.name = Some(m.next_value_seed(NameSeed)?),
                 "description" => spec.description = Some(m.next_value()?),
                 "config" => {
-                    let p = m.next_value_seed(PatchSeed(self.0))?;
+                    let p = m.next_value_seed(PatchSeed(self.0, None))?;
                     spec.config.extend(p);
                 }
                 "grid" => {
@@ -1144,6 +1296,7 @@ impl<'de> Visitor<'de> for TopSeed<'_> {
                 })?,
                 "axes" => spec.axes = m.next_value_seed(ResolvedAxesSeed(self.0))?,
                 "seeds" => spec.seeds = Some(m.next_value::<Seeds>()?),
+                "variants" => spec.variants = m.next_value_seed(VariantsSeed(self.0))?,
                 _ => spec.dataset_id = Some(m.next_value_seed(IdSeed)?),
             }
         }
@@ -1154,6 +1307,7 @@ impl<'de> Visitor<'de> for TopSeed<'_> {
                  seeds, as in DIR/grid.yaml), not both",
             ));
         }
+        spec.resolved = has(RESOLVED);
         if has(RESOLVED) && !(has(&["base"]) && has(&["axes"]) && has(&["seeds"])) {
             return Err(de::Error::custom(
                 "a resolved grid (as in DIR/grid.yaml) needs `base`, `axes` and `seeds`",
@@ -1163,7 +1317,10 @@ impl<'de> Visitor<'de> for TopSeed<'_> {
             return Err(de::Error::missing_field("name"));
         }
         let ns = spec.seeds.as_ref().map_or(1, |s| s.0.len());
-        if run_count(&spec.axes, ns).is_none() {
+        if run_count(&spec.axes, ns)
+            .and_then(|n| n.checked_mul(spec.variants.len().max(1) as u64))
+            .is_none_or(|n| n > MAX_RUNS)
+        {
             return Err(too_many_runs());
         }
         Ok(spec)
@@ -1301,6 +1458,20 @@ impl Spec {
     /// ([`RunConfig::check`]). A failure names the origin of the value to blame: the
     /// axis the message mentions first, else the `config:` key it mentions first.
     fn check(self) -> Result<Grid, (Option<Origin>, String)> {
+        if let Some(first) = self.variants.first() {
+            for (k, _) in &first.0 {
+                if self.axes.iter().any(|(a, _)| a == k) {
+                    let m = format!("key `{k}` is both a grid axis and a variant key");
+                    return Err((Some(Origin::Axis(k.clone(), 0)), m));
+                }
+                // A resolved grid's `base` holds every key (the variant keys at their
+                // defaults), so only a grid file's `config:` can conflict.
+                if !self.resolved && self.config.iter().any(|(c, _)| c == k) {
+                    let m = format!("key `{k}` is set by every variant: leave it out of `config`");
+                    return Err((Some(Origin::Config(k.clone())), m));
+                }
+            }
+        }
         let mut base = RunConfig::default();
         for (k, v) in &self.config {
             set_key(&mut base, k, v);
@@ -1321,6 +1492,7 @@ impl Spec {
             dataset_id: self.dataset_id,
             base,
             axes: self.axes,
+            variants: self.variants,
             seeds: self.seeds.map(|s| s.0).unwrap_or_else(|| vec![0]),
         };
         // Seeds never take part in a check: one run per combination of axis values.
@@ -1340,8 +1512,25 @@ impl Spec {
                 .iter()
                 .enumerate()
                 .filter_map(|(i, a)| mention(&a.0).map(|p| (p, i, a)))
-                .min_by_key(|(p, _, _)| *p)
-                .map(|(_, i, a)| (i, a));
+                .min_by_key(|(p, _, _)| *p);
+            // A variant key mentioned before any axis: blame this run's variant.
+            let variant = grid.variants.first().and_then(|v| {
+                v.0.iter()
+                    .filter_map(|(k, _)| mention(k).map(|p| (p, k)))
+                    .min_by_key(|(p, _)| *p)
+            });
+            if let Some((vp, k)) = variant {
+                if axis.is_none_or(|(ap, _, _)| vp < ap) {
+                    let n_axes: u64 = grid.axes.iter().map(|(_, v)| v.len() as u64).product();
+                    let vi = (combo / n_axes) as usize;
+                    let where_ = run_where(&grid, &r);
+                    return Err((
+                        Some(Origin::Variant(vi, k.clone())),
+                        format!("run {} ({where_}): {m}", r.run_id),
+                    ));
+                }
+            }
+            let axis = axis.map(|(_, i, a)| (i, a));
             let origin = match axis {
                 Some((ai, (k, vals))) => {
                     // This run's value of axis `ai` (mixed radix, seeds fastest).
@@ -1361,18 +1550,22 @@ impl Spec {
                     first.map(|(_, k)| Origin::Config(k.clone()))
                 }
             };
-            let where_ = grid
-                .axis_names()
-                .iter()
-                .zip(&r.axis_values)
-                .filter(|(k, _)| *k != "seed")
-                .map(|(k, v)| format!("{k}={v}"))
-                .collect::<Vec<_>>()
-                .join(", ");
+            let where_ = run_where(&grid, &r);
             return Err((origin, format!("run {} ({where_}): {m}", r.run_id)));
         }
         Ok(grid)
     }
+}
+
+/// `k=v, …` of a run's axis values (seed left out), for messages.
+fn run_where(grid: &Grid, r: &RunSpec) -> String {
+    grid.axis_names()
+        .iter()
+        .zip(&r.axis_values)
+        .filter(|(k, _)| *k != "seed")
+        .map(|(k, v)| format!("{k}={v}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// A grid after validation: everything needed to enumerate its runs, and nothing else.
@@ -1388,6 +1581,10 @@ pub struct Grid {
     pub base: RunConfig,
     /// Grid axes in file order (seeds excluded).
     pub axes: Vec<(String, Vec<Value>)>,
+    /// `variants:` (outermost in the product); none in grids without them, which then
+    /// serialise as before.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub variants: Vec<Variant>,
     pub seeds: Vec<u64>,
 }
 
@@ -1477,10 +1674,17 @@ impl Grid {
         v.extend(
             self.axes
                 .iter()
-                .filter(|(k, _)| k != "beta")
-                .map(|(k, _)| k.clone()),
+                .map(|(k, _)| k)
+                .chain(self.variant_keys().map(|(k, _)| k))
+                .filter(|k| *k != "beta")
+                .cloned(),
         );
         v
+    }
+
+    /// The keys the variants set (those of the first; all set the same), in its order.
+    fn variant_keys(&self) -> impl Iterator<Item = &(String, Value)> {
+        self.variants.first().into_iter().flat_map(|v| v.0.iter())
     }
 
     /// Kind of each axis column, aligned with [`Grid::axis_names`] (seed is `U32`-like but
@@ -1499,6 +1703,7 @@ impl Grid {
             .map(|(_, v)| v.len() as u64)
             .product::<u64>()
             * self.seeds.len() as u64
+            * self.variants.len().max(1) as u64
     }
 
     /// Every run, in run_id order.
@@ -1506,7 +1711,8 @@ impl Grid {
         (0..self.n_runs()).map(move |id| self.run(id))
     }
 
-    /// The run with this id (mixed-radix decoding of the product, seeds fastest).
+    /// The run with this id (mixed-radix decoding of the product, seeds fastest,
+    /// variants slowest).
     pub fn run(&self, run_id: u64) -> RunSpec {
         let ns = self.seeds.len() as u64;
         let seed = self.seeds[(run_id % ns) as usize];
@@ -1519,6 +1725,12 @@ impl Grid {
             rest /= n;
             set_key(&mut cfg, k, v);
             picked.push((k.clone(), v.clone()));
+        }
+        if let Some(var) = self.variants.get(rest as usize) {
+            for (k, v) in &var.0 {
+                set_key(&mut cfg, k, v);
+                picked.push((k.clone(), v.clone()));
+            }
         }
         cfg.seed = seed;
         let axis_values = self

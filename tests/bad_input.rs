@@ -490,3 +490,81 @@ fn report_refuses_bad_options_and_non_datasets() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+const VARIANTS_OK: &str = "name: ok
+config:
+  train_episodes: 4
+grid:
+  beta: [0.0, 0.01]
+  seeds: 2
+variants:
+  - {baseline: none, episodes_per_iter: 1}
+  - {baseline: batch_mean, episodes_per_iter: 2}
+test:
+  episodes: 3
+  models: [{length: 0.5}, {length: 0.7, convention: length_only}]
+";
+
+#[test]
+fn a_dataset_with_variants_and_a_length_only_model_resumes_from_its_own_grid() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "ok.yaml", VARIANTS_OK);
+    let d = t.path().join("d");
+    let ds = d.display().to_string();
+    let out = rsem(&["run", &g, "--out", &ds, "--quiet", "--shard", "0/2"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_ne!(rsem(&["status", &ds]).status.code(), Some(0), "half done");
+    let own = d.join("grid.yaml").display().to_string();
+    let out = rsem(&["run", &own, "--out", &ds, "--quiet"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(rsem(&["status", &ds]).status.code(), Some(0));
+    // The original file still names the same dataset.
+    assert_eq!(rsem(&["status", &ds, &g]).status.code(), Some(0));
+    let text = std::fs::read_to_string(d.join("grid.yaml")).unwrap();
+    assert!(
+        text.contains("variants:") && text.contains("convention: length_only"),
+        "{text}"
+    );
+}
+
+#[test]
+fn bad_variants_and_conventions_exit_2_with_their_location() {
+    refused(
+        "name: t\ntest:\n  models:\n    - {length: 0.3, convention: sideways}\n",
+        ":4:",
+        &["convention", "sideways", "length_only"],
+    );
+    refused(
+        "name: t\nvariants:\n  - {baseline: none}\n  - {baseline: none}\n",
+        ":4:",
+        &["duplicate of `variants[0]`"],
+    );
+    refused(
+        "name: t\nvariants:\n  - {baseline: none}\n  - {lr: 0.1}\n",
+        ":4:",
+        &["every variant sets the same keys"],
+    );
+    refused(
+        "name: t\nvariants:\n  - {baseline: none}\n  - {baseline: none, baseline: critic}\n",
+        ":4:",
+        &["duplicate key `baseline`"],
+    );
+    refused(
+        "name: t\nvariants:\n  - {lr: 0.1}\n  - {lr: -1.0}\n",
+        ":4:",
+        &["lr", "-1"],
+    );
+    refused(
+        "name: t\ngrid:\n  baseline: [none]\nvariants:\n  - {baseline: critic}\n",
+        ":3:",
+        &["both a grid axis and a variant key"],
+    );
+}

@@ -406,3 +406,45 @@ fn max_steps_truncates_without_terminating() {
         assert!(last.truncated && !last.terminated, "episode {}", e.id);
     }
 }
+
+/// The authors' test convention (`length_only`): `length` changed after Gymnasium's
+/// constructor, so `polemass_length` keeps masspole · 0.5 = 0.05 while θ̈'s denominator sees
+/// the new length. One step written out by hand from Gymnasium's `step` with those numbers.
+#[test]
+fn length_only_step_matches_a_hand_computed_step() {
+    use rsem::cartpole::Convention;
+    let p = Physics {
+        length: 0.8,
+        convention: Convention::LengthOnly,
+        ..Physics::default()
+    };
+    let s: State = [0.01, -0.2, 0.05, 0.3];
+    let (theta, theta_dot) = (0.05f64, 0.3f64);
+    let (c, sn) = (theta.cos(), theta.sin());
+    // force +10 (action 1), total mass 1.1, polemass_length 0.05, length 0.8.
+    let temp = (10.0 + 0.05 * (theta_dot * theta_dot) * sn) / 1.1;
+    let thetaacc = (9.8 * sn - c * temp) / (0.8 * (4.0 / 3.0 - 0.1 * (c * c) / 1.1));
+    let xacc = temp - 0.05 * thetaacc * c / 1.1;
+    let want = [
+        0.01 + 0.02 * -0.2,
+        -0.2 + 0.02 * xacc,
+        0.05 + 0.02 * 0.3,
+        0.3 + 0.02 * thetaacc,
+    ];
+    assert_eq!(step_f64(s, 1, &p), want);
+    // The consistent model of the same length differs (polemass_length 0.08).
+    let consistent = Physics {
+        convention: Convention::Consistent,
+        ..p
+    };
+    assert_eq!(consistent.polemass_length(), 0.1 * 0.8);
+    assert_ne!(step_f64(s, 1, &consistent), want);
+    // The SoA lanes use the same constants.
+    let mut b: Batch<f64, 1> = Batch::default();
+    b.reset_lane(0, &s);
+    b.step(&[true], &LanePhysics::new(&p), 200);
+    let got = [b.x[0], b.x_dot[0], b.theta[0], b.theta_dot[0]];
+    for k in 0..4 {
+        assert!((got[k] - want[k]).abs() < 1e-12, "{k}: {got:?} vs {want:?}");
+    }
+}

@@ -188,3 +188,173 @@ fn shard_syntax() {
     assert!(parse_shard("1/0").is_err());
     assert!(parse_shard("x").is_err());
 }
+
+const VARIANTS: &str = "name: v
+config:
+  train_episodes: 16
+grid:
+  beta: [0.0, 0.1]
+  seeds: 2
+variants:
+  - {baseline: none, episodes_per_iter: 1}
+  - {baseline: critic, episodes_per_iter: 1}
+  - {baseline: batch_mean, episodes_per_iter: 8}
+";
+
+#[test]
+fn variants_are_the_outermost_factor_and_their_keys_become_axes() {
+    let g = Grid::parse(VARIANTS, "v.yaml").unwrap();
+    assert_eq!(g.n_runs(), 12);
+    assert_eq!(
+        g.axis_names(),
+        vec!["beta", "seed", "baseline", "episodes_per_iter"]
+    );
+    let r: Vec<(String, u32, f64, u64)> = g
+        .runs()
+        .map(|r| {
+            (
+                format!("{:?}", r.config.baseline),
+                r.config.episodes_per_iter,
+                r.config.beta,
+                r.config.seed,
+            )
+        })
+        .collect();
+    assert_eq!(r[0], ("None".into(), 1, 0.0, 0));
+    assert_eq!(r[1], ("None".into(), 1, 0.0, 1));
+    assert_eq!(r[2], ("None".into(), 1, 0.1, 0));
+    assert_eq!(r[4], ("Critic".into(), 1, 0.0, 0));
+    assert_eq!(r[11], ("BatchMean".into(), 8, 0.1, 1));
+    let last = g.run(11);
+    assert_eq!(
+        last.axis_values[2..],
+        [Value::Str("batch_mean".into()), Value::U32(8)]
+    );
+    // Every run's other keys are the base configuration's.
+    assert!(g.runs().all(|r| r.config.train_episodes == 16));
+}
+
+#[test]
+fn a_grid_without_variants_resolves_as_before() {
+    let y = Grid::paper().resolved_yaml();
+    assert!(!y.contains("variants"), "{y}");
+    assert!(!y.contains("convention"), "{y}");
+}
+
+#[test]
+fn variants_and_conventions_round_trip_through_the_resolved_grid() {
+    let text = format!(
+        "{VARIANTS}test:\n  models: [{{length: 0.5}}, {{length: 0.3, convention: length_only}}]\n"
+    );
+    let g = Grid::parse(&text, "v.yaml").unwrap();
+    let y = g.resolved_yaml();
+    let again = Grid::parse(&y, "grid.yaml").unwrap();
+    assert_eq!(again, g);
+    assert_eq!(again.resolved_yaml(), y);
+    let back: Grid = serde_norway::from_str(&y).unwrap();
+    assert_eq!(back, g);
+    assert_eq!(
+        g.base.test_models[1].convention,
+        rsem::cartpole::Convention::LengthOnly
+    );
+}
+
+#[test]
+fn bad_variants_are_refused_at_their_position() {
+    let base = "name: t\ngrid:\n  beta: [0.0]\nvariants:\n";
+    for (body, loc, needle) in [
+        (
+            "  - {baseline: none}\n  - {hidden: 8}\n",
+            "g.yaml:6:",
+            "every variant sets the same keys",
+        ),
+        (
+            "  - {baseline: none}\n  - {baseline: none}\n",
+            "g.yaml:6:",
+            "duplicate of `variants[0]`",
+        ),
+        (
+            "  - {hidden: 8, beta: 0.0}\n  - {hidden: 8, beta: -0.0}\n",
+            "g.yaml:6:",
+            "duplicate of `variants[0]`",
+        ),
+        (
+            "  - {baseline: none}\n  - {baselin: critic}\n",
+            "g.yaml:6:",
+            "unknown key `baselin`",
+        ),
+        (
+            "  - {baseline: none}\n  - {baseline: bogus}\n",
+            "g.yaml:6:",
+            "bogus",
+        ),
+        ("  - {}\n", "g.yaml:5:", "empty variant"),
+        ("  []\n", "g.yaml:5:", "empty list"),
+        (
+            "  - {hidden: 8, hidden: 4}\n",
+            "g.yaml:5:",
+            "duplicate key `hidden`",
+        ),
+    ] {
+        let e = err(&format!("{base}{body}"));
+        assert!(e.starts_with(loc), "{body:?}: {e}");
+        assert!(e.contains(needle), "{body:?}: {e}");
+    }
+    // A variant key is neither a grid axis nor a `config:` key.
+    let e = err("name: t\ngrid:\n  hidden: [4, 8]\nvariants:\n  - {hidden: 16}\n");
+    assert!(
+        e.starts_with("g.yaml:3:") && e.contains("both a grid axis and a variant key"),
+        "{e}"
+    );
+    let e = err("name: t\nconfig:\n  hidden: 4\nvariants:\n  - {hidden: 16}\n");
+    assert!(
+        e.starts_with("g.yaml:3:") && e.contains("leave it out of `config`"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_cross_key_check_blames_the_variant_that_set_the_key() {
+    // 16 episodes are not a multiple of N = 3: variants[1]'s episodes_per_iter, line 7.
+    let e = err("name: t\nconfig:\n  train_episodes: 16\nvariants:\n  - {baseline: none, episodes_per_iter: 1}\n  - {baseline: batch_mean, \n     episodes_per_iter: 3}\n");
+    assert!(e.starts_with("g.yaml:7:"), "{e}");
+    assert!(e.contains("episodes_per_iter=3"), "{e}");
+}
+
+#[test]
+fn variants_count_towards_the_run_limit() {
+    let mut text = String::from("name: t\ngrid:\n  seeds: 5000000\nvariants:\n");
+    for h in 1..=3 {
+        text.push_str(&format!("  - {{hidden: {h}}}\n"));
+    }
+    let e = err(&text);
+    assert!(e.contains("more than 10000000 runs"), "{e}");
+}
+
+#[test]
+fn test_model_conventions_are_validated() {
+    let g = Grid::parse(
+        "name: t\ntest:\n  models: [{length: 0.5}, {length: 0.3, convention: length_only}, {length: 0.3}]\n",
+        "t.yaml",
+    )
+    .unwrap();
+    let m = &g.base.test_models;
+    assert_eq!(m[1].polemass_length(), 0.1 * 0.5);
+    assert_eq!(m[2].polemass_length(), 0.1 * 0.3);
+    let e = err("name: t\ntest:\n  models:\n    - {length: 0.3, convention: lengthonly}\n");
+    assert!(e.starts_with("g.yaml:4:"), "{e}");
+    assert!(e.contains("convention") && e.contains("lengthonly"), "{e}");
+    // length_only at the constructed length is the nominal model itself.
+    let e =
+        err("name: t\ntest:\n  models: [{length: 0.5}, {length: 0.5, convention: length_only}]\n");
+    assert!(
+        e.starts_with("g.yaml:3:") && e.contains("duplicate model"),
+        "{e}"
+    );
+    // Only test models take a convention; `convention` is not a config key.
+    let e = err("name: t\nconfig:\n  convention: length_only\n");
+    assert!(
+        e.starts_with("g.yaml:3:") && e.contains("unknown key `convention`"),
+        "{e}"
+    );
+}

@@ -1037,3 +1037,43 @@ fn invalid_ce_beta_is_an_error() {
         .to_string()
         .contains("--ce-beta"));
 }
+
+/// A dataset with a `length_only` test model (issue 10): the loader reads its
+/// `model_convention` column, keeps it apart from the consistent model of the same length
+/// and labels it (datasets without the column read as before: every golden test above).
+#[test]
+fn length_only_models_are_read_and_labelled() {
+    let tmp = tempfile::tempdir().unwrap();
+    let grid = tmp.path().join("g.yaml");
+    std::fs::write(
+        &grid,
+        "name: conv\nconfig:\n  train_episodes: 4\ngrid:\n  beta: [0.0, 0.01]\n  seeds: 3\ntest:\n  episodes: 20\n  models: [{length: 0.7}, {length: 0.7, convention: length_only}]\n",
+    )
+    .unwrap();
+    let dir = tmp.path().join("d");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rsem"))
+        .args([
+            "run",
+            grid.to_str().unwrap(),
+            "--out",
+            dir.to_str().unwrap(),
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = run_report(&opts(&dir)).unwrap();
+    assert!(s.by_model);
+    assert_eq!(s.rows.len(), 4);
+    for r in &s.rows {
+        let m = r.model.expect("per-model row");
+        assert_eq!(m.length, 0.7);
+        assert_eq!(m.length_only, m.index == 1, "{}", r.label);
+    }
+    let md = std::fs::read_to_string(&s.report_md).unwrap();
+    assert!(md.contains("1 (length 0.7 length_only,"), "{md}");
+}

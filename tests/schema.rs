@@ -21,12 +21,21 @@ fn schemas_match_golden_file() {
         "wide.yaml",
     )
     .unwrap();
+    let variants = Grid::parse(
+        "name: v\ngrid:\n  beta: [0.0, 0.1]\nvariants:\n  - {baseline: none, episodes_per_iter: 1}\n  - {baseline: batch_mean, episodes_per_iter: 2}\ntest:\n  models: [{length: 0.5}, {length: 0.7, convention: length_only}]\n",
+        "v.yaml",
+    )
+    .unwrap();
     let text = [
         describe("test_returns (paper grid)", &test_returns_schema(&paper)),
         describe("train_curves (paper grid)", &train_curves_schema(&paper)),
         describe(
             "test_returns (grid with baseline, hidden, normalize, lr axes)",
             &test_returns_schema(&wide),
+        ),
+        describe(
+            "test_returns (variants setting baseline, episodes_per_iter; a length_only model)",
+            &test_returns_schema(&variants),
         ),
         describe("runs", &runs_schema()),
     ]

@@ -156,6 +156,9 @@ pub struct ModelInfo {
     pub masspole: f64,
     pub masscart: f64,
     pub force_mag: f64,
+    /// Tested under the authors' `length_only` convention (column `model_convention`,
+    /// absent in datasets without such a model).
+    pub length_only: bool,
 }
 
 impl ModelInfo {
@@ -163,6 +166,17 @@ impl ModelInfo {
     /// `masscart`, `force_mag`).
     pub fn params(&self) -> [f64; 4] {
         [self.length, self.masspole, self.masscart, self.force_mag]
+    }
+
+    /// The pole half-length as labels print it, marked when tested under the authors'
+    /// `length_only` convention (unmarked otherwise, so older reports are unchanged).
+    pub fn length_label(&self) -> String {
+        let l = super::table::fmt_plain(self.length);
+        if self.length_only {
+            format!("{l} length_only")
+        } else {
+            l
+        }
     }
 }
 
@@ -461,6 +475,19 @@ fn string_at(a: &dyn Array, row: usize) -> Option<String> {
 }
 
 /// The axis value at `row` of column `name`.
+/// Whether row `row`'s `model_convention` is `length_only` (else `consistent`).
+fn model_convention(batch: &RecordBatch, row: usize, path: &Path) -> Result<bool> {
+    let a = column(batch, "model_convention", path)?;
+    match string_at(a.as_ref(), row).as_deref() {
+        Some("consistent") => Ok(false),
+        Some("length_only") => Ok(true),
+        other => bail!(
+            "{}: `model_convention` is {other:?}, not consistent or length_only",
+            path.display()
+        ),
+    }
+}
+
 fn axis_value(batch: &RecordBatch, name: &str, row: usize, path: &Path) -> Result<AxisValue> {
     let a = column(batch, name, path)?;
     if a.is_null(row) {
@@ -743,7 +770,12 @@ pub fn load(dir: &Path) -> Result<Dataset> {
     for path in &test_files {
         let opened = open(path)?;
         check_axes(&opened, &axes)?;
-        opened.read(&test_cols, |batch, path| {
+        let has_conv = opened.builder.schema().index_of("model_convention").is_ok();
+        let mut cols = test_cols.clone();
+        if has_conv {
+            cols.push("model_convention");
+        }
+        opened.read(&cols, |batch, path| {
             let ids = u64_values(batch, "run_id", path)?;
             let model = u64_values(batch, "model", path)?;
             let ep = u64_values(batch, "test_episode", path)?;
@@ -777,6 +809,8 @@ pub fn load(dir: &Path) -> Result<Dataset> {
                                         masspole: p("model_masspole")?,
                                         masscart: p("model_masscart")?,
                                         force_mag: p("model_force_mag")?,
+                                        length_only: has_conv
+                                            && model_convention(batch, row, path)?,
                                     });
                                 }
                                 series.push((key, Series::default()));

@@ -110,7 +110,7 @@ impl Facet {
             .collect();
         if let Some(m) = self.model {
             parts.push(match models.iter().find(|x| x.index == m) {
-                Some(info) => model(m, table::fmt_plain(info.length)),
+                Some(info) => model(m, info.length_label()),
                 None => format!("model {m}"),
             });
         }
@@ -539,12 +539,16 @@ pub fn figures(
     // 4. Tail quantile vs test model.
     if g.by_model && ds.models.len() > 1 {
         let param = varying_param(&ds.models);
-        let mut facets: BTreeMap<Facet, BTreeMap<AxisValue, ParamSeries>> = BTreeMap::new();
+        // One line per series and convention (a length_only model shares its length).
+        let mut facets: BTreeMap<Facet, BTreeMap<(AxisValue, bool), ParamSeries>> = BTreeMap::new();
         for r in rows {
             let (Some(m), Some(info)) = (r.key.model, r.model) else {
                 continue;
             };
-            let (k, label) = series_of(g, &r.key.axes, &r.label);
+            let (k, mut label) = series_of(g, &r.key.axes, &r.label);
+            if info.length_only {
+                label.push_str(", length_only");
+            }
             let x = match param {
                 Some(p) => info.params()[p],
                 None => f64::from(m),
@@ -553,7 +557,7 @@ pub fn figures(
             facets
                 .entry(facet_of(g, &r.key.axes, None))
                 .or_default()
-                .entry(k)
+                .entry((k, info.length_only))
                 .or_insert_with(|| (label, Vec::new()))
                 .1
                 .push((x, q.point, q.lo, q.hi));
@@ -820,7 +824,7 @@ fn heatmap_layout(g: &Grouping, rows: &[GroupRow], models: &[ModelInfo]) -> Opti
             models.iter().map(|m| Ok(m.index)).collect::<Vec<_>>(),
             models
                 .iter()
-                .map(|m| format!("{} (L = {})", m.index, table::fmt_plain(m.length)))
+                .map(|m| format!("{} (L = {})", m.index, m.length_label()))
                 .collect(),
             "test model (pole half-length L)".to_string(),
             None,
@@ -1030,7 +1034,7 @@ pub fn report_md(
                 format!(
                     "{} (length {}, masspole {}, masscart {}, force_mag {})",
                     m.index,
-                    table::fmt_plain(m.length),
+                    m.length_label(),
                     table::fmt_plain(m.masspole),
                     table::fmt_plain(m.masscart),
                     table::fmt_plain(m.force_mag)

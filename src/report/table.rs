@@ -697,7 +697,7 @@ fn key_cells(g: &Grouping, r: &GroupRow) -> Vec<String> {
     let mut c: Vec<String> = r.key.axes.iter().map(|v| v.to_string()).collect();
     if g.by_model {
         c.push(r.key.model.map(|m| m.to_string()).unwrap_or_default());
-        c.push(r.model.map(|m| fmt_plain(m.length)).unwrap_or_default());
+        c.push(r.model.map(|m| m.length_label()).unwrap_or_default());
     }
     c
 }

@@ -3,6 +3,8 @@
 //! Axis columns are typed from the grid's key kinds (β Float64, seed UInt64, integer keys
 //! UInt32, booleans Boolean, enum keys Utf8) so pandas, polars and DuckDB read β as a
 //! number and merge it across files. The golden file `tests/golden/schema.txt` pins these.
+//! `test_returns` has a `model_convention` column only in a grid with a `length_only`
+//! test model (see [`crate::cartpole::Convention`]).
 
 use crate::grid::{Grid, Kind, Value};
 use crate::record::RunRecord;
@@ -43,11 +45,25 @@ pub fn test_returns_schema(grid: &Grid) -> SchemaRef {
         Field::new("model_masspole", DataType::Float64, false),
         Field::new("model_masscart", DataType::Float64, false),
         Field::new("model_force_mag", DataType::Float64, false),
+    ]);
+    if has_convention(grid) {
+        f.push(Field::new("model_convention", DataType::Utf8, false));
+    }
+    f.extend([
         Field::new("test_episode", DataType::UInt32, false),
         Field::new("return", DataType::Float64, false),
         Field::new("length", DataType::UInt32, false),
     ]);
     Arc::new(Schema::new(f))
+}
+
+/// `model_convention` is a column only when a test model uses a non-default convention,
+/// so datasets without one keep their bytes (and old datasets their schema).
+fn has_convention(grid: &Grid) -> bool {
+    grid.base
+        .test_models
+        .iter()
+        .any(|m| !m.convention.is_consistent())
 }
 
 /// `train_curves`: one row per training episode.
@@ -203,6 +219,7 @@ pub fn test_returns_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
     let mut mp = Float64Builder::new();
     let mut mc = Float64Builder::new();
     let mut mf = Float64Builder::new();
+    let mut mconv = StringBuilder::new();
     let mut ret = Float64Builder::new();
     for r in recs {
         for (m, lens) in r.test_lengths.iter().enumerate() {
@@ -215,6 +232,9 @@ pub fn test_returns_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
             mp.append_value_n(phys.masspole, n);
             mc.append_value_n(phys.masscart, n);
             mf.append_value_n(phys.force_mag, n);
+            for _ in 0..n {
+                mconv.append_value(phys.convention.as_str());
+            }
             append_episodes(lens, &mut ep, &mut ret, &mut len);
         }
     }
@@ -226,7 +246,12 @@ pub fn test_returns_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
         Arc::new(mp.finish()),
         Arc::new(mc.finish()),
         Arc::new(mf.finish()),
-        Arc::new(ep.finish()),
+    ]);
+    if has_convention(grid) {
+        cols.push(Arc::new(mconv.finish()));
+    }
+    cols.extend([
+        Arc::new(ep.finish()) as ArrayRef,
         Arc::new(ret.finish()),
         Arc::new(len.finish()),
     ]);
