@@ -35,16 +35,25 @@ const FONT: &str = "sans-serif";
 
 static FONT_BYTES: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
-/// Series colours by index: blue (β<0), black (β=0), red (β>0), then more.
-pub const PALETTE: [RGBColor; 8] = [
-    RGBColor(31, 88, 200),  // blue
-    RGBColor(30, 30, 30),   // black
-    RGBColor(210, 35, 35),  // red
-    RGBColor(30, 150, 60),  // green
-    RGBColor(235, 130, 0),  // orange
-    RGBColor(130, 60, 170), // purple
-    RGBColor(140, 90, 50),  // brown
-    RGBColor(0, 160, 170),  // teal
+/// Series colours by index: blue (β<0), black (β=0), red (β>0), then more; 16, so a
+/// 15-value β sweep has no two lines of one colour.
+pub const PALETTE: [RGBColor; 16] = [
+    RGBColor(31, 88, 200),   // blue
+    RGBColor(30, 30, 30),    // black
+    RGBColor(210, 35, 35),   // red
+    RGBColor(30, 150, 60),   // green
+    RGBColor(235, 130, 0),   // orange
+    RGBColor(130, 60, 170),  // purple
+    RGBColor(140, 90, 50),   // brown
+    RGBColor(0, 160, 170),   // teal
+    RGBColor(230, 90, 170),  // pink
+    RGBColor(130, 130, 0),   // olive
+    RGBColor(0, 0, 120),     // navy
+    RGBColor(150, 150, 150), // grey
+    RGBColor(110, 180, 250), // light blue
+    RGBColor(120, 0, 0),     // maroon
+    RGBColor(120, 210, 60),  // light green
+    RGBColor(200, 160, 0),   // gold
 ];
 
 /// Colour of the `i`-th series (cycles through [`PALETTE`]).
@@ -868,11 +877,19 @@ impl Figure for VsAxisFig<'_> {
                 .collect();
             let yr = padded(finite_range(pts.iter().map(|p| p.1)), 0.08);
             let keys = tt.clone();
+            // Ticks closer than a label's width (a 15-value β sweep on a symlog axis)
+            // would overprint: their labels are then drawn upright (rotated 90°).
+            let (aw, _) = area.dim_in_pixel();
+            let min_gap = tt
+                .windows(2)
+                .map(|w| (w[1] - w[0]) / (xr.1 - xr.0) * f64::from(aw.saturating_sub(100)))
+                .fold(f64::INFINITY, f64::min);
+            let upright = min_gap < 48.0;
             let mut chart = ChartBuilder::on(area)
                 .caption(ptitle, (FONT, caption_size(area, ptitle).min(18)))
                 .margin(10)
                 .margin_right(24)
-                .x_label_area_size(46)
+                .x_label_area_size(if upright { 80 } else { 46 })
                 .y_label_area_size(70)
                 .build_cartesian_2d(KeyTicks::new(xr.0..xr.1, keys), yr.0..yr.1)
                 .map_err(pe)?;
@@ -882,6 +899,11 @@ impl Figure for VsAxisFig<'_> {
                 .x_desc(self.xlabel)
                 .y_desc(ylabel.as_str())
                 .label_style((FONT, 14))
+                .x_label_style(if upright {
+                    (FONT, 13).into_font().transform(FontTransform::Rotate270)
+                } else {
+                    (FONT, 14).into_font()
+                })
                 .axis_desc_style((FONT, 16))
                 .light_line_style(RGBColor(246, 246, 246))
                 .bold_line_style(RGBColor(220, 220, 220))

@@ -819,6 +819,20 @@ pub fn render_tables(
                  would by chance if β had no effect); {holm_sig} with Holm-adjusted p < 0.05.",
                 LEVEL * 100.0
             );
+            // A bootstrap p-value is at least 2/(R + 1): past m·that, Holm cannot reject
+            // anything however large the effect, and the count above says nothing.
+            let p_min = 2.0 / (opts.bootstrap_reps as f64 + 1.0);
+            if m as f64 * p_min >= 1.0 - LEVEL {
+                let need = (2.0 * m as f64 / (1.0 - LEVEL)).ceil() as u64;
+                let _ = writeln!(
+                    out,
+                    "With {} bootstrap replicates no p-value is below {p_min:.4}, so Holm over \
+                     {m} comparisons cannot reject any (its smallest adjusted p is {:.3}); \
+                     `--reps {need}` or more lifts that floor.",
+                    opts.bootstrap_reps,
+                    (m as f64 * p_min).min(1.0)
+                );
+            }
         }
     }
     out
