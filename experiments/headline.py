@@ -25,8 +25,11 @@ def main():
     ap.add_argument("dir")
     ap.add_argument("--lengths", type=float, nargs="+", default=[0.5, 0.3, 0.7])
     ap.add_argument("--by", nargs="*", default=["baseline"])
-    ap.add_argument("--model-label", default=None,
-                    help="column naming the test model (default: model_length)")
+    ap.add_argument("--models", type=int, nargs="+", default=None,
+                    help="test model indices instead of --lengths (e.g. when two models share a "
+                         "length under different conventions)")
+    ap.add_argument("--names", nargs="+", default=None,
+                    help="column labels of --models (default: model index and length)")
     a = ap.parse_args()
     rows = list(csv.DictReader(open(os.path.join(a.dir, "report", "summary.csv"))))
     cell = {}
@@ -35,16 +38,22 @@ def main():
         key = tuple(r[k] for k in a.by) + (f(r["beta"]),)
         if key not in order:
             order.append(key)
-        cell[key + (f(r["model_length"]),)] = r
+        cell[key + ((int(r["model"]),) if a.models else (f(r["model_length"]),))] = r
     order.sort()
+    cols = a.models if a.models else a.lengths
+    if a.models:
+        length = {int(r["model"]): f(r["model_length"]) for r in rows}
+        names = a.names or [f"model {m} (L={length[m]:g})" for m in a.models]
+    else:
+        names = [f"L={L:g}" for L in a.lengths]
     head = list(a.by) + ["beta"]
-    for L in a.lengths:
-        head += [f"Δq05 L={L:g} [95% CI]", f"P(impr.) L={L:g} [95% CI]"]
+    for n in names:
+        head += [f"Δq05 {n} [95% CI]", f"P(impr.) {n} [95% CI]"]
     print("| " + " | ".join(head) + " |")
-    print("|" + "|".join([":---"] * (len(a.by) + 1) + ["---:"] * (2 * len(a.lengths))) + "|")
+    print("|" + "|".join([":---"] * (len(a.by) + 1) + ["---:"] * (2 * len(cols))) + "|")
     for key in order:
         c = list(key[:-1]) + [f"{key[-1]:g}"]
-        for L in a.lengths:
+        for L in cols:
             r = cell.get(key + (L,))
             if r is None:
                 c += ["NA", "NA"]

@@ -140,6 +140,10 @@ pub enum Cmd {
         /// Worst possible return of one episode [default: the environment's; 0 for cart-pole].
         #[arg(long, allow_hyphen_values = true)]
         worst_return: Option<f64>,
+        /// Figure kinds not to draw (comma list of quantile, tail, training, vs-model,
+        /// axis, heatmap), e.g. a large grid's per-test-model `quantile,tail`.
+        #[arg(long, value_delimiter = ',', value_parser = ["quantile", "tail", "training", "vs-model", "axis", "heatmap"])]
+        skip_figures: Vec<String>,
         /// Numeric axis of the tail-statistics-vs-axis figure (lines: the other grouping
         /// axes) [default: beta when it has ≥ 4 values].
         #[arg(long)]
@@ -352,6 +356,7 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             ce_beta,
             diverged,
             worst_return,
+            skip_figures,
             x,
             quiet,
         } => {
@@ -378,6 +383,7 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
                 },
                 worst_return,
                 x_axis: x,
+                skip_figures,
                 ..ReportOptions::default()
             };
             run_report(&opts).map_err(failure)?;

@@ -1077,3 +1077,42 @@ fn length_only_models_are_read_and_labelled() {
     let md = std::fs::read_to_string(&s.report_md).unwrap();
     assert!(md.contains("1 (length 0.7 length_only,"), "{md}");
 }
+
+#[test]
+fn skipped_figure_kinds_are_not_drawn_and_the_report_says_so() {
+    let (_tmp, dir) = temp_copy("models");
+    let all = run_report(&opts(&dir)).unwrap();
+    let names = |s: &ReportSummary| -> Vec<String> {
+        s.figures
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().to_string())
+            .collect()
+    };
+    let before = names(&all);
+    assert!(before.iter().any(|n| n.starts_with("fig-quantile_")));
+    let csv_all = std::fs::read_to_string(&all.summary_csv).unwrap();
+    std::fs::remove_dir_all(dir.join("report")).unwrap();
+    let s = run_report(&ReportOptions {
+        skip_figures: vec!["quantile".into(), "tail".into()],
+        ..opts(&dir)
+    })
+    .unwrap();
+    let after = names(&s);
+    let kept: Vec<&String> = before
+        .iter()
+        .filter(|n| !n.starts_with("fig-quantile_") && !n.starts_with("fig-tail_"))
+        .collect();
+    assert_eq!(after.iter().collect::<Vec<_>>(), kept);
+    assert!(!kept.is_empty());
+    for n in std::fs::read_dir(dir.join("report")).unwrap() {
+        let n = n.unwrap().file_name().to_string_lossy().to_string();
+        assert!(
+            !n.starts_with("fig-quantile_") && !n.starts_with("fig-tail_"),
+            "{n}"
+        );
+    }
+    let md = std::fs::read_to_string(&s.report_md).unwrap();
+    assert!(md.contains("figures left out (`--skip-figures`): quantile, tail"));
+    // The statistics do not depend on which figures are drawn.
+    assert_eq!(csv_all, std::fs::read_to_string(&s.summary_csv).unwrap());
+}

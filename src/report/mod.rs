@@ -168,6 +168,21 @@ pub struct ReportOptions {
     /// Numeric axis of the axis figure (`--x`); `None` = β when the dataset
     /// has at least [`AUTO_AXIS_MIN`] β values.
     pub x_axis: Option<String>,
+    /// Figure kinds not drawn (`--skip-figures`, names of [`FIGURE_KINDS`]): a large grid's
+    /// per-facet figures (one per test model × axis value) can be left out.
+    pub skip_figures: Vec<String>,
+}
+
+/// Figure kinds, as `--skip-figures` names them.
+pub const FIGURE_KINDS: &[&str] = &[
+    "quantile", "tail", "training", "vs-model", "axis", "heatmap",
+];
+
+impl ReportOptions {
+    /// Whether figure kind `k` is drawn.
+    pub fn draws(&self, k: &str) -> bool {
+        !self.skip_figures.iter().any(|s| s == k)
+    }
 }
 
 /// How diverged runs enter the statistics.
@@ -269,6 +284,7 @@ impl Default for ReportOptions {
             diverged: Diverged::Worst,
             worst_return: None,
             x_axis: None,
+            skip_figures: Vec::new(),
         }
     }
 }

@@ -1058,10 +1058,22 @@ impl Figure for HeatmapFig<'_> {
         let vmax = if vmax > 0.0 { vmax } else { 1.0 };
         let xk: Vec<f64> = (0..nx).map(|i| i as f64 + 0.5).collect();
         let yk: Vec<f64> = (0..ny).map(|i| i as f64 + 0.5).collect();
+        // Room for the longest row label ("12 (L = 0.8 length_only)") and the axis title.
+        let longest = self
+            .ylabels
+            .iter()
+            .map(|l| l.chars().count())
+            .max()
+            .unwrap_or(0);
+        let ylab_w = if longest > 14 {
+            36 + (longest as u32) * 8
+        } else {
+            90
+        };
         let mut chart = ChartBuilder::on(&main)
             .margin(12)
             .x_label_area_size(52)
-            .y_label_area_size(90)
+            .y_label_area_size(ylab_w)
             .build_cartesian_2d(
                 KeyTicks::new(0.0..nx as f64, xk),
                 KeyTicks::new(0.0..ny as f64, yk),

@@ -395,7 +395,7 @@ pub fn figures(
     };
 
     // 1. Moving quantile.
-    for (facet, gs) in &by_facet {
+    for (facet, gs) in by_facet.iter().filter(|_| opts.draws("quantile")) {
         let mut bands = Vec::new();
         let mut one_seed = Vec::new();
         for i in sorted_series(gs) {
@@ -444,7 +444,7 @@ pub fn figures(
     }
 
     // 2. Lower tail.
-    for (facet, gs) in &by_facet {
+    for (facet, gs) in by_facet.iter().filter(|_| opts.draws("tail")) {
         let mut ecdfs = Vec::new();
         for i in sorted_series(gs) {
             let grp = gs[i];
@@ -482,7 +482,7 @@ pub fn figures(
     }
 
     // 3. Training curves.
-    if ds.has_train_curves {
+    if ds.has_train_curves && opts.draws("training") {
         for (facet, keyed) in &by_facet_nomodel {
             let mut entries: Vec<(AxisValue, String, &Vec<&Group>)> = keyed
                 .values()
@@ -537,7 +537,7 @@ pub fn figures(
     }
 
     // 4. Tail quantile vs test model.
-    if g.by_model && ds.models.len() > 1 {
+    if g.by_model && ds.models.len() > 1 && opts.draws("vs-model") {
         let param = varying_param(&ds.models);
         // One line per series and convention (a length_only model shares its length).
         let mut facets: BTreeMap<Facet, BTreeMap<(AxisValue, bool), ParamSeries>> = BTreeMap::new();
@@ -579,7 +579,7 @@ pub fn figures(
     }
 
     // 5. Tail statistics vs a numeric axis.
-    if let Some(xpos) = axis_figure_axis(g, groups, opts) {
+    if let Some(xpos) = axis_figure_axis(g, groups, opts).filter(|_| opts.draws("axis")) {
         let xname = g.axes[xpos].clone();
         let ce_idx = opts
             .ce_betas
@@ -685,7 +685,7 @@ pub fn figures(
     }
 
     // 6. Heatmaps of the paired Δ vs β = 0.
-    if let Some(hm) = heatmap_layout(g, rows, &ds.models) {
+    if let Some(hm) = heatmap_layout(g, rows, &ds.models).filter(|_| opts.draws("heatmap")) {
         let ce_key = opts
             .ce_betas
             .first()
@@ -980,6 +980,13 @@ pub fn report_md(
         gr.push_str(" + test model");
     }
     let _ = writeln!(md, "- grouping: {gr}");
+    if !opts.skip_figures.is_empty() {
+        let _ = writeln!(
+            md,
+            "- figures left out (`--skip-figures`): {}",
+            opts.skip_figures.join(", ")
+        );
+    }
     let _ = writeln!(md, "- sigma (risk level σ): {}", table::fmt_plain(sig));
     let _ = writeln!(
         md,
