@@ -1045,3 +1045,82 @@ fn invalid_ce_beta_is_an_error() {
         .to_string()
         .contains("--ce-beta"));
 }
+
+/// A dataset with a `length_only` test model (issue 10): the loader reads its
+/// `model_convention` column, keeps it apart from the consistent model of the same length
+/// and labels it (datasets without the column read as before: every golden test above).
+#[test]
+fn length_only_models_are_read_and_labelled() {
+    let tmp = tempfile::tempdir().unwrap();
+    let grid = tmp.path().join("g.yaml");
+    std::fs::write(
+        &grid,
+        "name: conv\nconfig:\n  train_episodes: 4\ngrid:\n  beta: [0.0, 0.01]\n  seeds: 3\ntest:\n  episodes: 20\n  models: [{length: 0.7}, {length: 0.7, convention: length_only}]\n",
+    )
+    .unwrap();
+    let dir = tmp.path().join("d");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_rsem"))
+        .args([
+            "run",
+            grid.to_str().unwrap(),
+            "--out",
+            dir.to_str().unwrap(),
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = run_report(&opts(&dir)).unwrap();
+    assert!(s.by_model);
+    assert_eq!(s.rows.len(), 4);
+    for r in &s.rows {
+        let m = r.model.expect("per-model row");
+        assert_eq!(m.length, 0.7);
+        assert_eq!(m.length_only, m.index == 1, "{}", r.label);
+    }
+    let md = std::fs::read_to_string(&s.report_md).unwrap();
+    assert!(md.contains("1 (length 0.7 length_only,"), "{md}");
+}
+
+#[test]
+fn skipped_figure_kinds_are_not_drawn_and_the_report_says_so() {
+    let (_tmp, dir) = temp_copy("models");
+    let all = run_report(&opts(&dir)).unwrap();
+    let names = |s: &ReportSummary| -> Vec<String> {
+        s.figures
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().to_string())
+            .collect()
+    };
+    let before = names(&all);
+    assert!(before.iter().any(|n| n.starts_with("fig-quantile_")));
+    let csv_all = std::fs::read_to_string(&all.summary_csv).unwrap();
+    std::fs::remove_dir_all(dir.join("report")).unwrap();
+    let s = run_report(&ReportOptions {
+        skip_figures: vec!["quantile".into(), "tail".into()],
+        ..opts(&dir)
+    })
+    .unwrap();
+    let after = names(&s);
+    let kept: Vec<&String> = before
+        .iter()
+        .filter(|n| !n.starts_with("fig-quantile_") && !n.starts_with("fig-tail_"))
+        .collect();
+    assert_eq!(after.iter().collect::<Vec<_>>(), kept);
+    assert!(!kept.is_empty());
+    for n in std::fs::read_dir(dir.join("report")).unwrap() {
+        let n = n.unwrap().file_name().to_string_lossy().to_string();
+        assert!(
+            !n.starts_with("fig-quantile_") && !n.starts_with("fig-tail_"),
+            "{n}"
+        );
+    }
+    let md = std::fs::read_to_string(&s.report_md).unwrap();
+    assert!(md.contains("figures left out (`--skip-figures`): quantile, tail"));
+    // The statistics do not depend on which figures are drawn.
+    assert_eq!(csv_all, std::fs::read_to_string(&s.summary_csv).unwrap());
+}

@@ -110,7 +110,7 @@ impl Facet {
             .collect();
         if let Some(m) = self.model {
             parts.push(match models.iter().find(|x| x.index == m) {
-                Some(info) => model(m, table::fmt_plain(info.length)),
+                Some(info) => model(m, info.length_label()),
                 None => format!("model {m}"),
             });
         }
@@ -395,7 +395,7 @@ pub fn figures(
     };
 
     // 1. Moving quantile.
-    for (facet, gs) in &by_facet {
+    for (facet, gs) in by_facet.iter().filter(|_| opts.draws("quantile")) {
         let mut bands = Vec::new();
         let mut one_seed = Vec::new();
         for i in sorted_series(gs) {
@@ -444,7 +444,7 @@ pub fn figures(
     }
 
     // 2. Lower tail.
-    for (facet, gs) in &by_facet {
+    for (facet, gs) in by_facet.iter().filter(|_| opts.draws("tail")) {
         let mut ecdfs = Vec::new();
         for i in sorted_series(gs) {
             let grp = gs[i];
@@ -482,7 +482,7 @@ pub fn figures(
     }
 
     // 3. Training curves.
-    if ds.has_train_curves {
+    if ds.has_train_curves && opts.draws("training") {
         for (facet, keyed) in &by_facet_nomodel {
             let mut entries: Vec<(AxisValue, String, &Vec<&Group>)> = keyed
                 .values()
@@ -537,14 +537,18 @@ pub fn figures(
     }
 
     // 4. Tail quantile vs test model.
-    if g.by_model && ds.models.len() > 1 {
+    if g.by_model && ds.models.len() > 1 && opts.draws("vs-model") {
         let param = varying_param(&ds.models);
-        let mut facets: BTreeMap<Facet, BTreeMap<AxisValue, ParamSeries>> = BTreeMap::new();
+        // One line per series and convention (a length_only model shares its length).
+        let mut facets: BTreeMap<Facet, BTreeMap<(AxisValue, bool), ParamSeries>> = BTreeMap::new();
         for r in rows {
             let (Some(m), Some(info)) = (r.key.model, r.model) else {
                 continue;
             };
-            let (k, label) = series_of(g, &r.key.axes, &r.label);
+            let (k, mut label) = series_of(g, &r.key.axes, &r.label);
+            if info.length_only {
+                label.push_str(", length_only");
+            }
             let x = match param {
                 Some(p) => info.params()[p],
                 None => f64::from(m),
@@ -553,7 +557,7 @@ pub fn figures(
             facets
                 .entry(facet_of(g, &r.key.axes, None))
                 .or_default()
-                .entry(k)
+                .entry((k, info.length_only))
                 .or_insert_with(|| (label, Vec::new()))
                 .1
                 .push((x, q.point, q.lo, q.hi));
@@ -575,7 +579,7 @@ pub fn figures(
     }
 
     // 5. Tail statistics vs a numeric axis.
-    if let Some(xpos) = axis_figure_axis(g, groups, opts) {
+    if let Some(xpos) = axis_figure_axis(g, groups, opts).filter(|_| opts.draws("axis")) {
         let xname = g.axes[xpos].clone();
         let ce_idx = opts
             .ce_betas
@@ -681,7 +685,7 @@ pub fn figures(
     }
 
     // 6. Heatmaps of the paired Δ vs β = 0.
-    if let Some(hm) = heatmap_layout(g, rows, &ds.models) {
+    if let Some(hm) = heatmap_layout(g, rows, &ds.models).filter(|_| opts.draws("heatmap")) {
         let ce_key = opts
             .ce_betas
             .first()
@@ -820,7 +824,7 @@ fn heatmap_layout(g: &Grouping, rows: &[GroupRow], models: &[ModelInfo]) -> Opti
             models.iter().map(|m| Ok(m.index)).collect::<Vec<_>>(),
             models
                 .iter()
-                .map(|m| format!("{} (L = {})", m.index, table::fmt_plain(m.length)))
+                .map(|m| format!("{} (L = {})", m.index, m.length_label()))
                 .collect(),
             "test model (pole half-length L)".to_string(),
             None,
@@ -976,6 +980,13 @@ pub fn report_md(
         gr.push_str(" + test model");
     }
     let _ = writeln!(md, "- grouping: {gr}");
+    if !opts.skip_figures.is_empty() {
+        let _ = writeln!(
+            md,
+            "- figures left out (`--skip-figures`): {}",
+            opts.skip_figures.join(", ")
+        );
+    }
     let _ = writeln!(md, "- sigma (risk level σ): {}", table::fmt_plain(sig));
     let _ = writeln!(
         md,
@@ -1030,7 +1041,7 @@ pub fn report_md(
                 format!(
                     "{} (length {}, masspole {}, masscart {}, force_mag {})",
                     m.index,
-                    table::fmt_plain(m.length),
+                    m.length_label(),
                     table::fmt_plain(m.masspole),
                     table::fmt_plain(m.masscart),
                     table::fmt_plain(m.force_mag)
