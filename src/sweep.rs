@@ -352,6 +352,74 @@ impl Reporter {
     }
 }
 
+/// What the writer thread did: runs committed, totals of the records it received, and the
+/// records not committed yet (the caller commits them when training is over).
+struct Written {
+    committed: u64,
+    env_steps: u64,
+    diverged: u64,
+    rest: Vec<RunRecord>,
+}
+
+/// The writer thread's loop: receive record chunks until every trainer is done, committing
+/// every `commit_runs` runs or `commit_every`. On a commit error it raises `cancel` (the
+/// trainers stop loading agents) and returns the error; what was committed stays valid.
+fn write_records(
+    rx: mpsc::Receiver<Vec<RunRecord>>,
+    ds: &Dataset,
+    opts: &SweepOptions,
+    shard: &str,
+    cancel: &AtomicBool,
+    rep: &mut Reporter,
+) -> Result<Written> {
+    let mut w = Written {
+        committed: 0,
+        env_steps: 0,
+        diverged: 0,
+        rest: Vec::new(),
+    };
+    let mut last_commit = Instant::now();
+    for recs in rx.iter() {
+        let steps: u64 = recs
+            .iter()
+            .map(|r| r.train_env_steps + r.test_env_steps)
+            .sum();
+        w.env_steps += steps;
+        w.diverged += recs.iter().filter(|r| r.status == Status::Diverged).count() as u64;
+        rep.advance(recs.len() as u64, steps);
+        w.rest.extend(recs);
+        if w.rest.len() >= opts.commit_runs || last_commit.elapsed() >= opts.commit_every {
+            // A chunk may hold more runs than a commit: ≤ commit_runs per part.
+            for part in w.rest.chunks(opts.commit_runs) {
+                match ds.commit(part, shard) {
+                    Ok(n) => w.committed += n as u64,
+                    Err(e) => {
+                        cancel.store(true, Ordering::SeqCst);
+                        return Err(e);
+                    }
+                }
+            }
+            w.rest.clear();
+            last_commit = Instant::now();
+        }
+    }
+    Ok(w)
+}
+
+/// Lower the calling thread's CPU priority (Linux: nice +10 for this thread only, as
+/// setpriority(PRIO_PROCESS, 0, …) applies to the calling thread there). Elsewhere, and
+/// if the call fails, the thread keeps its priority: only speed depends on it.
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        unsafe extern "C" {
+            fn setpriority(which: i32, who: u32, prio: i32) -> i32;
+        }
+        // SAFETY: a plain syscall wrapper taking integers; it touches no memory of ours.
+        let _ = unsafe { setpriority(0, 0, 10) };
+    }
+}
+
 /// Run (or resume) the sweep of `grid` into `opts.out`. `cancel` stops it cleanly:
 /// packs not started are skipped, finished runs are committed.
 pub fn run_sweep(
@@ -393,12 +461,26 @@ pub fn run_sweep(
 
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
+        .thread_name(|i| format!("rsem-train-{i}"))
         .build()
         .context("cannot start the thread pool")?;
-    // Bounded: if the disk is slow, workers wait instead of piling records up in memory.
-    let (tx, rx) = mpsc::sync_channel::<Vec<RunRecord>>(2 * threads);
+    // Bounded: if the disk (or the writer) is slow, workers wait instead of piling records
+    // up in memory. A chunk holds ≤ LANES runs, so this is ≤ 4·commit_runs runs in flight.
+    let backlog = (4 * opts.commit_runs / LANES).max(2 * threads);
+    let (tx, rx) = mpsc::sync_channel::<Vec<RunRecord>>(backlog);
     let stop = cancel.clone();
-    let worker = std::thread::spawn(move || {
+    let (written, lane_steps) = std::thread::scope(|s| {
+        // The writer: Parquet encoding and commits on their own thread, at a lower CPU
+        // priority than the training threads, so that on a machine with `threads` cores it
+        // runs in the time the trainers leave (a queue's tail), not in theirs; the backlog
+        // bound makes the trainers wait for it if it falls behind.
+        let writer = std::thread::Builder::new()
+            .name("rsem-writer".into())
+            .spawn_scoped(s, || {
+                lower_priority();
+                write_records(rx, &ds, opts, &shard_label, &cancel, &mut rep)
+            })
+            .expect("cannot start the writer thread");
         let alive = AtomicU64::new(0);
         let computed = AtomicU64::new(0);
         pool.install(|| {
@@ -406,7 +488,7 @@ pub fn run_sweep(
                 if stop.load(Ordering::SeqCst) {
                     return;
                 }
-                // The receiver only hangs up on a write error; then there is nothing to do.
+                // The writer only hangs up on a write error; then there is nothing to do.
                 let s = run_queue(&queue, queue_width(queue.len()), &stop, &mut |recs| {
                     let _ = tx.send(recs);
                 });
@@ -414,49 +496,19 @@ pub fn run_sweep(
                 computed.fetch_add(s.computed, Ordering::Relaxed);
             })
         });
-        LaneSteps {
+        let steps = LaneSteps {
             alive: alive.into_inner(),
             computed: computed.into_inner(),
-        }
+        };
+        (writer.join().expect("writer thread panicked"), steps)
     });
-
-    let mut buf: Vec<RunRecord> = Vec::new();
-    let mut last_commit = Instant::now();
-    let mut result: Result<()> = Ok(());
-    for recs in rx.iter() {
-        let steps: u64 = recs
-            .iter()
-            .map(|r| r.train_env_steps + r.test_env_steps)
-            .sum();
-        summary.env_steps += steps;
-        summary.diverged += recs.iter().filter(|r| r.status == Status::Diverged).count() as u64;
-        rep.advance(recs.len() as u64, steps);
-        buf.extend(recs);
-        if buf.len() >= opts.commit_runs || last_commit.elapsed() >= opts.commit_every {
-            // A chunk of a queue may hold more runs than a commit: ≤ commit_runs per part.
-            for part in buf.chunks(opts.commit_runs) {
-                match ds.commit(part, &shard_label) {
-                    Ok(n) => summary.committed += n as u64,
-                    Err(e) => {
-                        result = Err(e);
-                        break;
-                    }
-                }
-            }
-            if result.is_err() {
-                // Stop the workers; what was committed stays valid.
-                cancel.store(true, Ordering::SeqCst);
-                break;
-            }
-            buf.clear();
-            last_commit = Instant::now();
-        }
-    }
-    drop(rx);
-    summary.lane_steps = worker.join().expect("worker thread panicked");
     rep.finish();
-    result?;
-    summary.committed += ds.commit(&buf, &shard_label)? as u64;
+    let w = written?;
+    summary.lane_steps = lane_steps;
+    summary.env_steps = w.env_steps;
+    summary.diverged = w.diverged;
+    // The last part and runs.parquet are written here, at normal priority: nothing trains now.
+    summary.committed = w.committed + ds.commit(&w.rest, &shard_label)? as u64;
     summary.interrupted = cancel.load(Ordering::SeqCst);
     summary.complete = ds.finalize(summary.lane_occupancy())?;
     summary.wall_s = t0.elapsed().as_secs_f64();
