@@ -25,8 +25,9 @@ tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 
 log "building rsem (release)"
-cargo build --release --quiet
-cargo build --release --quiet --example fingerprint
+# Test targets and examples: a lib+bin-only build resolves dependency features differently
+# and rebuilds arrow/parquet from scratch (~10 min); this reuses what the tests built.
+cargo test --release --no-run --quiet
 
 rsem_jsonl="$tmp/rsem.jsonl"
 : > "$rsem_jsonl"
@@ -97,6 +98,8 @@ for p in peers:
         note = f"{p.get('envs', '')} envs, random actions"
     else:
         note = f"{p.get('agents', '')} agents, {p.get('train_episodes', '')}+{p.get('test_episodes', '')} episodes"
+    if p["peer"] == "jax_vmap" and sps:
+        note += f"; rsem grid 2t / peer {r2 / sps:,.1f}×"
     lines.append((p["peer"], sps, ref / sps if sps else None, f"rsem {refname} / peer; {note}"))
 md = [f"# rsem vs peers — {date}", "",
       f"- CPU: {cpu} ({cores} cores), {rustc}; mode: {mode}; load average at the end: {' '.join(load)}",

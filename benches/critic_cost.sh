@@ -11,7 +11,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROUNDS="${1:-3}"
-cargo build --release --quiet --all-targets
+cargo test --release --no-run --quiet
 bin=target/release/rsem
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT

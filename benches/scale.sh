@@ -24,7 +24,7 @@ trap 'rm -rf "$tmp"' EXIT
 
 # Reuses the dependencies built for the test targets (a lib+bin-only build resolves other
 # features and rebuilds arrow/parquet).
-cargo build --release --quiet --all-targets
+cargo test --release --no-run --quiet
 bin=target/release/rsem
 
 jsonl="$tmp/scale.jsonl"

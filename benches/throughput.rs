@@ -13,7 +13,7 @@
 //! - `em/iteration_pack16`: 50 EM iterations of a pack of 16 (paper protocol), per env-step;
 //! - `agent/paper_protocol`: one agent alone (L = 1) and agents in a pack of 16, train 1000
 //!   + test 500, per agent;
-//! - `sweep/threads=T`: the paper grid (300 runs) via `sweep::run_queue` on a rayon pool of
+//! - `sweep/threads=T`: the paper grid (300 runs) via `sweep::train_and_test` on a rayon pool of
 //!   T = 1, 2 threads, per env-step and per run.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
@@ -25,7 +25,7 @@ use rsem::grid::Grid;
 use rsem::policy::{init_params, kernels_on, n_params, pack};
 use rsem::rng::{stream, Purpose};
 use rsem::simd::Isa;
-use rsem::sweep::{make_queues, queue_width, run_queue};
+use rsem::sweep::train_and_test;
 use std::hint::black_box;
 use std::time::Duration;
 
@@ -188,29 +188,23 @@ fn sweep(c: &mut Criterion) {
     g.sample_size(10);
     g.measurement_time(Duration::from_secs(30));
     for threads in [1usize, 2] {
-        let queues = make_queues(runs.clone(), threads);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .expect("pool");
         let work = || -> u64 {
-            use rayon::prelude::*;
             let never = std::sync::atomic::AtomicBool::new(false);
+            let steps = std::sync::atomic::AtomicU64::new(0);
             pool.install(|| {
-                queues
-                    .par_iter()
-                    .map(|q| {
-                        let mut steps = 0u64;
-                        run_queue(q, queue_width(q.len()), &never, &mut |recs| {
-                            steps += recs
-                                .iter()
-                                .map(|r| r.train_env_steps + r.test_env_steps)
-                                .sum::<u64>();
-                        });
-                        steps
-                    })
-                    .sum()
-            })
+                train_and_test(runs.clone(), threads, &never, &|recs| {
+                    let n: u64 = recs
+                        .iter()
+                        .map(|r| r.train_env_steps + r.test_env_steps)
+                        .sum();
+                    steps.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+                })
+            });
+            steps.into_inner()
         };
         let steps = work();
         g.throughput(Throughput::Elements(steps));

@@ -381,6 +381,90 @@ isa_dispatch! {
     ) -> LaneSteps => train_queue_body
 }
 
+/// What a lane slot loads: a fresh agent (its id and itself), or an agent that trained in
+/// another pack and was handed over there at an episode boundary ([`Migrant`]).
+pub enum Job {
+    Fresh(usize, Agent),
+    Resume(Migrant),
+}
+
+/// An agent between two of its training episodes, with everything its next episodes depend
+/// on: its parameters, optimisers and critic, its episode counter and record, and its
+/// iteration buffer (the steps of the current iteration's episodes so far, N > 1). Its next
+/// episode draws from (seed, train, episode) whatever lane resumes it, so an agent handed
+/// over any number of times ends with the outcome it has trained alone (`tests/lanes.rs`).
+pub struct Migrant {
+    la: LaneAgent,
+    obs: Vec<[f32; 4]>,
+    right: Vec<bool>,
+    d: Vec<f32>,
+    rew: Vec<f64>,
+}
+
+impl Migrant {
+    /// The id the agent was queued with.
+    pub fn id(&self) -> usize {
+        self.la.id
+    }
+
+    /// Training episodes it has finished.
+    pub fn episode(&self) -> usize {
+        self.la.episode
+    }
+}
+
+/// Where a pack's lanes get their agents ([`train_lanes`]), and where they go.
+pub trait LaneSource {
+    /// The next job for an empty lane slot, or `None` (the slot stays idle).
+    fn next(&mut self) -> Option<Job>;
+    /// Polled every step while some lane is idle: may [`Self::next`] have a job now?
+    fn ready(&mut self) -> bool {
+        false
+    }
+    /// Asked after a step where only `live` of the `lanes` slots hold an agent (2·live ≤
+    /// lanes): hand every agent over? If so, each goes to [`Self::handed`] at the end of its
+    /// current episode (or to [`Self::done`] if that was its last) and no lane loads again.
+    fn hand_over(&mut self, _live: usize, _lanes: usize) -> bool {
+        false
+    }
+    fn handed(&mut self, _m: Migrant) {
+        unreachable!("hand_over said no")
+    }
+    /// An agent finished training (or diverged).
+    fn done(&mut self, id: usize, outcome: TrainOutcome);
+}
+
+/// Train the jobs of `src` on L lane slots ([`LaneSource`]): the same per-lane-clock trainer
+/// as [`train_queue`], whose agents can also move between packs. Best instruction set of
+/// this CPU, same bits on every one.
+pub fn train_lanes<const L: usize>(cfg: &RunConfig, src: &mut dyn LaneSource) -> LaneSteps {
+    train_lanes_on::<L>(Isa::selected(), cfg, src)
+}
+
+isa_dispatch! {
+    /// [`train_lanes`] compiled for a given instruction set (bit-identical results on all).
+    pub fn train_lanes_on<const L: usize>(
+        cfg: &RunConfig,
+        src: &mut dyn LaneSource
+    ) -> LaneSteps => train_lanes_body
+}
+
+/// [`train_queue`]'s queue as a [`LaneSource`].
+struct QueueSource<'a> {
+    next: &'a mut dyn FnMut() -> Option<(usize, Agent)>,
+    done: &'a mut dyn FnMut(usize, TrainOutcome),
+}
+
+impl LaneSource for QueueSource<'_> {
+    fn next(&mut self) -> Option<Job> {
+        (self.next)().map(|(id, a)| Job::Fresh(id, a))
+    }
+
+    fn done(&mut self, id: usize, outcome: TrainOutcome) {
+        (self.done)(id, outcome)
+    }
+}
+
 /// Scratch of one lane's M-step in the single-agent, unit-major layout: parameters and
 /// gradient split into per-unit columns (j = 0..H contiguous), so that one step of one
 /// agent's backward pass is one fused loop over the hidden units, vectorised along j.
@@ -743,11 +827,17 @@ fn train_queue_body<const L: usize>(
     next: &mut dyn FnMut() -> Option<(usize, Agent)>,
     done: &mut dyn FnMut(usize, TrainOutcome),
 ) -> LaneSteps {
+    train_lanes_body::<L>(cfg, &mut QueueSource { next, done })
+}
+
+/// [`train_queue_body`] on any [`LaneSource`].
+#[inline(always)]
+fn train_lanes_body<const L: usize>(cfg: &RunConfig, src: &mut dyn LaneSource) -> LaneSteps {
     // Both environments are compiled into every ISA wrapper; the choice is made once per
     // queue, never inside the lane loops.
     match cfg.env {
-        EnvKind::Cartpole => train_env::<L, CartPole<f32, L>>(cfg, &cfg.train_model, next, done),
-        EnvKind::RiskyChain => train_env::<L, RiskyChain<f32, L>>(cfg, &cfg.chain, next, done),
+        EnvKind::Cartpole => train_env::<L, CartPole<f32, L>>(cfg, &cfg.train_model, src),
+        EnvKind::RiskyChain => train_env::<L, RiskyChain<f32, L>>(cfg, &cfg.chain, src),
     }
 }
 
@@ -757,8 +847,7 @@ fn train_queue_body<const L: usize>(
 fn train_env<const L: usize, E: Env<f32, L>>(
     cfg: &RunConfig,
     model: &E::Model,
-    next: &mut dyn FnMut() -> Option<(usize, Agent)>,
-    done: &mut dyn FnMut(usize, TrainOutcome),
+    src: &mut dyn LaneSource,
 ) -> LaneSteps {
     let lay = Layout::new(cfg.hidden as usize);
     let np = lay.n_params();
@@ -796,59 +885,86 @@ fn train_env<const L: usize, E: Env<f32, L>>(
     let mut env = E::new(model);
     let mut counts = LaneSteps::default();
 
-    // Put the queue's next agent into lane l (or leave the lane idle), starting episode 0.
-    let load = |l: usize,
-                lanes: &mut Vec<Option<LaneAgent>>,
-                params: &mut Vec<[f32; L]>,
-                rngs: &mut [Stream; L],
-                env: &mut E,
-                next: &mut dyn FnMut() -> Option<(usize, Agent)>,
-                done: &mut dyn FnMut(usize, TrainOutcome)| {
-        while let Some((id, agent)) = next() {
-            if iters == 0 {
-                done(
-                    id,
-                    TrainOutcome {
-                        lengths: Vec::new(),
-                        returns: Vec::new(),
-                        status: Status::Ok,
-                        params: initial_params(cfg, agent.seed),
-                        env_steps: 0,
-                    },
-                );
-                continue;
+    // Put the source's next job into lane l (or leave the lane idle): a fresh agent starts
+    // episode 0; a migrant resumes at its next episode with its iteration buffer.
+    macro_rules! load {
+        ($l:expr) => {{
+            let l: usize = $l;
+            lanes[l] = None;
+            while let Some(job) = src.next() {
+                match job {
+                    Job::Fresh(id, agent) => {
+                        if iters == 0 {
+                            src.done(
+                                id,
+                                TrainOutcome {
+                                    lengths: Vec::new(),
+                                    returns: Vec::new(),
+                                    status: Status::Ok,
+                                    params: initial_params(cfg, agent.seed),
+                                    env_steps: 0,
+                                },
+                            );
+                            continue;
+                        }
+                        let init = initial_params(cfg, agent.seed);
+                        for (pp, &v) in params.iter_mut().zip(&init) {
+                            pp[l] = <f32 as Real>::from_f64(v);
+                        }
+                        rngs[l] = stream(agent.seed, Purpose::Train, 0);
+                        env.reset_lane(l, &mut rngs[l], agent.seed, train_env_index(0));
+                        fill[l] = 0;
+                        lanes[l] = Some(LaneAgent {
+                            id,
+                            agent,
+                            sign: direction_sign(agent.beta) as f32,
+                            norm_exp: norm_exp(cfg, agent.beta),
+                            params: init.iter().map(|&v| [<f32 as Real>::from_f64(v)]).collect(),
+                            opt: Optimizer::new(cfg.optimizer, adam, np),
+                            critic: if use_critic {
+                                critic::to_lane(&critic::critic_init(cfg, agent.seed))
+                            } else {
+                                Vec::new()
+                            },
+                            critic_opt: Optimizer::new(cfg.optimizer, adam, cnp),
+                            lengths: Vec::with_capacity(cfg.train_episodes as usize),
+                            returns: Vec::with_capacity(cfg.train_episodes as usize),
+                            env_steps: 0,
+                            episode: 0,
+                        });
+                    }
+                    Job::Resume(m) => {
+                        let Migrant {
+                            la,
+                            obs,
+                            right,
+                            d,
+                            rew,
+                        } = m;
+                        for (pp, v) in params.iter_mut().zip(&la.params) {
+                            pp[l] = v[0];
+                        }
+                        let (at, n) = (l * cap, obs.len());
+                        obs_buf[at..at + n].copy_from_slice(&obs);
+                        right_buf[at..at + n].copy_from_slice(&right);
+                        d_buf[at..at + n].copy_from_slice(&d);
+                        rew_buf[at..at + n].copy_from_slice(&rew);
+                        fill[l] = n;
+                        let (seed, e) = (la.agent.seed, la.episode as u64);
+                        rngs[l] = stream(seed, Purpose::Train, e);
+                        env.reset_lane(l, &mut rngs[l], seed, train_env_index(e));
+                        lanes[l] = Some(la);
+                    }
+                }
+                break;
             }
-            let init = initial_params(cfg, agent.seed);
-            for (pp, &v) in params.iter_mut().zip(&init) {
-                pp[l] = <f32 as Real>::from_f64(v);
-            }
-            rngs[l] = stream(agent.seed, Purpose::Train, 0);
-            env.reset_lane(l, &mut rngs[l], agent.seed, train_env_index(0));
-            lanes[l] = Some(LaneAgent {
-                id,
-                agent,
-                sign: direction_sign(agent.beta) as f32,
-                norm_exp: norm_exp(cfg, agent.beta),
-                params: init.iter().map(|&v| [<f32 as Real>::from_f64(v)]).collect(),
-                opt: Optimizer::new(cfg.optimizer, adam, np),
-                critic: if use_critic {
-                    critic::to_lane(&critic::critic_init(cfg, agent.seed))
-                } else {
-                    Vec::new()
-                },
-                critic_opt: Optimizer::new(cfg.optimizer, adam, cnp),
-                lengths: Vec::with_capacity(cfg.train_episodes as usize),
-                returns: Vec::with_capacity(cfg.train_episodes as usize),
-                env_steps: 0,
-                episode: 0,
-            });
-            return;
-        }
-        lanes[l] = None;
-    };
-    for l in 0..L {
-        load(l, &mut lanes, &mut params, &mut rngs, &mut env, next, done);
+        }};
     }
+    for l in 0..L {
+        load!(l);
+    }
+    // Set once the source takes this pack's agents: each leaves at its next episode end.
+    let mut handing = false;
 
     while env.any_alive() {
         let obs = env.obs();
@@ -959,13 +1075,29 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                 if diverged || la.episode == iters * n_ep {
                     let la = lanes[l].take().expect("lane has an agent");
                     let id = la.id;
-                    done(id, la.outcome(diverged));
-                    load(l, &mut lanes, &mut params, &mut rngs, &mut env, next, done);
+                    src.done(id, la.outcome(diverged));
+                    if !handing {
+                        load!(l);
+                    }
                     continue;
                 }
                 for (pp, v) in params.iter_mut().zip(&la.params) {
                     pp[l] = v[0];
                 }
+            }
+            if handing {
+                // Between two episodes: the agent leaves with its iteration buffer.
+                let la = lanes[l].take().expect("lane has an agent");
+                let (at, n) = (l * cap, fill[l]);
+                fill[l] = 0;
+                src.handed(Migrant {
+                    la,
+                    obs: obs_buf[at..at + n].to_vec(),
+                    right: right_buf[at..at + n].to_vec(),
+                    d: d_buf[at..at + n].to_vec(),
+                    rew: rew_buf[at..at + n].to_vec(),
+                });
+                continue;
             }
             rngs[l] = stream(la.agent.seed, Purpose::Train, la.episode as u64);
             env.reset_lane(
@@ -974,6 +1106,18 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                 la.agent.seed,
                 train_env_index(la.episode as u64),
             );
+        }
+        if !handing {
+            let live = lanes.iter().filter(|a| a.is_some()).count();
+            if live < L && src.ready() {
+                for l in 0..L {
+                    if lanes[l].is_none() {
+                        load!(l);
+                    }
+                }
+            }
+            let live = lanes.iter().filter(|a| a.is_some()).count();
+            handing = L > 1 && live > 0 && 2 * live <= L && src.hand_over(live, L);
         }
     }
     counts

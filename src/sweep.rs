@@ -7,26 +7,29 @@
 //!
 //! Flow: select the runs of this shard that are not committed yet → group them by
 //! [`RunConfig::pack_key`](crate::config::RunConfig::pack_key) (runs that share everything
-//! but seed and β) → split each group into queues ([`make_queues`]) → each queue is one
-//! rayon task: [`train_queue`] runs it through L lane slots, a lane loading the queue's
-//! next agent as soon as its agent finished (the EM iterations of eqs. (7)–(9) run on each
-//! lane's own clock); every L trained agents are tested with [`test_pack`] and their
-//! records stream through a bounded channel to this thread, which commits them to the
-//! [`Dataset`] in batches (so memory stays flat and commits stay frequent however large
-//! the queues). Cancellation stops queues from loading agents; agents in flight finish
-//! and are committed.
+//! but seed and β) → one shared [`AgentPool`] per group → rayon tasks ([`drain_pool`], up to
+//! `threads` per pool) run packs of L lane slots on the pool with [`train_lanes`]: a lane
+//! loads the pool's next agent as soon as its agent finished (the EM iterations of
+//! eqs. (7)–(9) run on each lane's own clock), and in a group's tail, when a pack is at most
+//! half full, it hands its agents over at their episode boundaries to narrower packs or to
+//! other threads' free lanes (so lanes stay occupied to the end). Every ≤ 16 trained agents
+//! of a task are tested with [`test_pack`] and their records stream through a bounded
+//! channel to a writer thread, which encodes and commits them to the [`Dataset`] in batches
+//! at a lower CPU priority than the trainers (so memory stays flat, commits stay frequent,
+//! and writing uses the time the trainers leave). Cancellation stops the pools from giving
+//! out fresh agents; agents in flight finish and are committed.
 //!
 //! Lane occupancy (printed in the run summary as `lane occupancy NN.N%`, and recorded in
 //! runs.parquet's footer as `rsem.lane_occupancy`) counts *training* environment steps
-//! only: Σ alive / Σ computed lane-steps over every queue of this invocation, where each
-//! step of a queue computes L lane-steps and a lane-step is alive when it advanced some
+//! only: Σ alive / Σ computed lane-steps over every pack of this invocation, where each
+//! step of a pack computes its L lane-steps and a lane-step is alive when it advanced some
 //! agent's training episode ([`LaneSteps`]). Test episodes and M-steps are not counted.
 //! The footer holds the value of the invocation that finalized the dataset (for a resumed
 //! or sharded dataset: the last one, over the runs it trained; one that trained nothing
 //! keeps the value already there).
 
 use crate::config::Status;
-use crate::em::{train_queue, Agent, LaneSteps, TrainOutcome, LANES};
+use crate::em::{train_lanes, Agent, Job, LaneSource, LaneSteps, Migrant, TrainOutcome, LANES};
 use crate::evaluate::test_pack;
 use crate::grid::{Grid, RunSpec};
 use crate::record::RunRecord;
@@ -34,10 +37,10 @@ use crate::store::Dataset;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{mpsc, Arc};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// How progress is shown on stderr.
@@ -100,35 +103,25 @@ pub struct SweepSummary {
     pub interrupted: bool,
     /// Every run of the whole grid is committed.
     pub complete: bool,
-    /// Widest queue's lane slots.
+    /// Widest pack's lane slots.
     pub lanes: usize,
-    /// Queues (rayon tasks) this invocation ran.
+    /// Agent pools (pack keys) this invocation ran.
     pub queues: usize,
-    /// Training lane-steps of this invocation, summed over its queues.
+    /// Training lane-steps of this invocation, summed over its packs.
     pub lane_steps: LaneSteps,
 }
 
 impl SweepSummary {
     /// Training lane occupancy of this invocation: Σ alive / Σ computed lane-steps over
-    /// all its queues; `None` when it trained nothing (e.g. a resume that only finalizes).
+    /// all its packs; `None` when it trained nothing (e.g. a resume that only finalizes).
     pub fn lane_occupancy(&self) -> Option<f64> {
         (self.lane_steps.computed > 0).then(|| self.lane_steps.occupancy())
     }
 }
 
-/// Most runs in one queue: a queue's records stream out as its agents finish, so this
-/// bounds only how much work one rayon task holds (and so how well threads balance).
-pub const MAX_QUEUE: usize = 1024;
-
-/// Fewest runs per queue when a group is split across threads: two agents per lane, so a
-/// lane that finishes early has another agent to load.
-pub const MIN_SPLIT: usize = 2 * LANES;
-
-/// Group runs by pack key (in order of first appearance, i.e. run_id order) and split each
-/// group into queues: `threads` queues where the group has ≥ [`MIN_SPLIT`] runs per queue
-/// (so one group can occupy every thread), more when a queue would exceed [`MAX_QUEUE`].
-/// Run j of a group goes to queue j mod q, so the queues of a group are alike in cost.
-pub fn make_queues(runs: Vec<RunSpec>, threads: usize) -> Vec<Vec<RunSpec>> {
+/// Group runs by pack key, in order of first appearance (i.e. run_id order): each group is
+/// one [`AgentPool`].
+pub fn group_runs(runs: Vec<RunSpec>) -> Vec<Vec<RunSpec>> {
     let mut by_key: BTreeMap<String, Vec<RunSpec>> = BTreeMap::new();
     let mut order: Vec<String> = Vec::new();
     for r in runs {
@@ -138,89 +131,257 @@ pub fn make_queues(runs: Vec<RunSpec>, threads: usize) -> Vec<Vec<RunSpec>> {
         }
         by_key.entry(k).or_default().push(r);
     }
-    let mut queues = Vec::new();
-    for k in order {
-        let rs = by_key.remove(&k).expect("key present");
-        let n = rs.len();
-        let q = threads.min(n / MIN_SPLIT).max(n.div_ceil(MAX_QUEUE)).max(1);
-        let mut qs: Vec<Vec<RunSpec>> = (0..q).map(|_| Vec::with_capacity(n / q + 1)).collect();
-        for (j, r) in rs.into_iter().enumerate() {
-            qs[j % q].push(r);
-        }
-        queues.extend(qs);
-    }
-    queues
+    order
+        .into_iter()
+        .map(|k| by_key.remove(&k).expect("key present"))
+        .collect()
 }
 
-/// Lane slots for a queue of `n` runs: 16, or the narrowest power of two that holds them all.
+/// Lane slots for a pack starting with `n` agents: 16, or the narrowest power of two that
+/// holds them all.
 pub fn queue_width(n: usize) -> usize {
     n.next_power_of_two().clamp(1, LANES)
 }
 
-/// Train and test one queue of runs sharing a pack key; `emit` receives the records in
-/// chunks as agents finish (every chunk holds ≤ `width` tested agents). Returns the
-/// training lane-steps. `stop` ends the queue early: agents in training finish, the rest
-/// are not started. The records are independent of the queue's composition and width.
-pub fn run_queue(
-    specs: &[RunSpec],
-    width: usize,
-    stop: &AtomicBool,
-    emit: &mut dyn FnMut(Vec<RunRecord>),
-) -> LaneSteps {
-    match width {
-        16 => run_queue_l::<16>(specs, stop, emit),
-        8 => run_queue_l::<8>(specs, stop, emit),
-        4 => run_queue_l::<4>(specs, stop, emit),
-        2 => run_queue_l::<2>(specs, stop, emit),
-        _ => run_queue_l::<1>(specs, stop, emit),
+/// The agents of one pack key, shared by every thread that trains them: fresh agents in
+/// run order, and agents handed over by a pack at an episode boundary ([`Migrant`]), which
+/// any pack's free lane of this group resumes. Where an agent trains does not change its
+/// outcome ([`crate::em`]), so neither does this pool's traffic.
+pub struct AgentPool {
+    specs: Vec<RunSpec>,
+    state: Mutex<PoolState>,
+    /// Fresh agents not taken yet, and migrants waiting: polled lock-free by idle lanes.
+    fresh_left: AtomicUsize,
+    waiting: AtomicUsize,
+}
+
+struct PoolState {
+    next: usize,
+    migrants: VecDeque<Migrant>,
+}
+
+impl AgentPool {
+    pub fn new(specs: Vec<RunSpec>) -> Self {
+        let n = specs.len();
+        AgentPool {
+            specs,
+            state: Mutex::new(PoolState {
+                next: 0,
+                migrants: VecDeque::new(),
+            }),
+            fresh_left: AtomicUsize::new(n),
+            waiting: AtomicUsize::new(0),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.specs.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.specs.is_empty()
+    }
+
+    /// The next job: a waiting migrant first (it holds a lane's worth of state already),
+    /// else the next fresh agent unless `stop` is raised.
+    fn take(&self, stop: &AtomicBool) -> Option<Job> {
+        if self.waiting.load(Ordering::Acquire) == 0
+            && (stop.load(Ordering::Relaxed) || self.fresh_left.load(Ordering::Acquire) == 0)
+        {
+            return None;
+        }
+        let mut s = self.state.lock().expect("pool lock");
+        if let Some(m) = s.migrants.pop_front() {
+            self.waiting.fetch_sub(1, Ordering::AcqRel);
+            return Some(Job::Resume(m));
+        }
+        if stop.load(Ordering::Relaxed) || s.next == self.specs.len() {
+            return None;
+        }
+        let i = s.next;
+        s.next += 1;
+        self.fresh_left.fetch_sub(1, Ordering::AcqRel);
+        let c = &self.specs[i].config;
+        Some(Job::Fresh(
+            i,
+            Agent {
+                seed: c.seed,
+                beta: c.beta,
+            },
+        ))
+    }
+
+    fn give(&self, m: Migrant) {
+        let mut s = self.state.lock().expect("pool lock");
+        s.migrants.push_back(m);
+        self.waiting.fetch_add(1, Ordering::AcqRel);
+    }
+
+    fn ready(&self, stop: &AtomicBool) -> bool {
+        self.waiting.load(Ordering::Acquire) > 0
+            || (!stop.load(Ordering::Relaxed) && self.fresh_left.load(Ordering::Acquire) > 0)
     }
 }
 
-fn run_queue_l<const L: usize>(
-    specs: &[RunSpec],
+/// One thread's share of a pool: it runs packs on the pool until the pool is empty, each
+/// pack as wide as what it can take at its start ([`queue_width`]); trained agents are
+/// tested in chunks of ≤ [`LANES`] and `emit`ted as records. Returns the training
+/// lane-steps and the packs it ran.
+///
+/// Tail handover: once the pool has no fresh agents left, a pack of W > 1 lanes whose
+/// live agents fall to ≤ W/2 hands every agent over at its next episode boundary, then
+/// the thread starts a pack as narrow as what is left (or, if other threads' free lanes
+/// took it all, stops and tests what it trained). So the last agents of a group end up
+/// packed together, on narrow packs, instead of each idling most of its pack's lanes.
+pub fn drain_pool(
+    pool: &AgentPool,
     stop: &AtomicBool,
     emit: &mut dyn FnMut(Vec<RunRecord>),
-) -> LaneSteps {
-    let cfg = &specs[0].config;
-    let mut it = specs.iter().enumerate();
-    let mut next = || {
-        if stop.load(Ordering::SeqCst) {
-            return None;
-        }
-        it.next().map(|(i, s)| {
-            (
-                i,
-                Agent {
-                    seed: s.config.seed,
-                    beta: s.config.beta,
-                },
-            )
-        })
+) -> (LaneSteps, usize) {
+    let mut steps = LaneSteps::default();
+    let mut packs = 0;
+    let mut tester = Tester {
+        specs: &pool.specs,
+        pending: Vec::new(),
+        since: Instant::now(),
+        emit,
     };
-    let mut pending: Vec<(usize, TrainOutcome)> = Vec::new();
-    let mut since = Instant::now();
-    let mut flush = |pending: &mut Vec<(usize, TrainOutcome)>, since: &mut Instant| {
-        if pending.is_empty() {
-            return;
+    loop {
+        let mut first = Vec::with_capacity(LANES);
+        while first.len() < LANES {
+            match pool.take(stop) {
+                Some(j) => first.push(j),
+                None => break,
+            }
         }
-        let recs = test_outcomes::<L>(specs, std::mem::take(pending), since.elapsed());
-        *since = Instant::now();
-        emit(recs);
-    };
-    let mut done = |i: usize, o: TrainOutcome| {
-        pending.push((i, o));
-        if pending
+        if first.is_empty() {
+            break;
+        }
+        packs += 1;
+        first.reverse();
+        let w = queue_width(first.len());
+        let cfg = &pool.specs[0].config;
+        let mut src = PackSource {
+            pool,
+            stop,
+            first,
+            tester: &mut tester,
+        };
+        steps.add(match w {
+            16 => train_lanes::<16>(cfg, &mut src),
+            8 => train_lanes::<8>(cfg, &mut src),
+            4 => train_lanes::<4>(cfg, &mut src),
+            2 => train_lanes::<2>(cfg, &mut src),
+            _ => train_lanes::<1>(cfg, &mut src),
+        });
+    }
+    tester.flush();
+    (steps, packs)
+}
+
+/// What a pack's lanes draw from: the jobs taken at its start, then the pool.
+struct PackSource<'a, 'b> {
+    pool: &'a AgentPool,
+    stop: &'a AtomicBool,
+    /// Taken at the start (last to load first).
+    first: Vec<Job>,
+    tester: &'a mut Tester<'b>,
+}
+
+impl LaneSource for PackSource<'_, '_> {
+    fn next(&mut self) -> Option<Job> {
+        self.first.pop().or_else(|| self.pool.take(self.stop))
+    }
+
+    fn ready(&mut self) -> bool {
+        self.pool.ready(self.stop)
+    }
+
+    fn hand_over(&mut self, live: usize, lanes: usize) -> bool {
+        lanes > 1 && 2 * live <= lanes && self.pool.fresh_left.load(Ordering::Acquire) == 0
+    }
+
+    fn handed(&mut self, m: Migrant) {
+        self.pool.give(m);
+    }
+
+    fn done(&mut self, id: usize, o: TrainOutcome) {
+        self.tester.push(id, o);
+    }
+}
+
+/// Trained agents waiting for their test runs: tested [`LANES`] at a time (failures do
+/// not need a lane), then sent out as records.
+struct Tester<'a> {
+    specs: &'a [RunSpec],
+    pending: Vec<(usize, TrainOutcome)>,
+    since: Instant,
+    emit: &'a mut dyn FnMut(Vec<RunRecord>),
+}
+
+impl Tester<'_> {
+    fn push(&mut self, id: usize, o: TrainOutcome) {
+        self.pending.push((id, o));
+        let ok = self
+            .pending
             .iter()
             .filter(|(_, o)| o.status == Status::Ok)
-            .count()
-            >= L
-        {
-            flush(&mut pending, &mut since);
+            .count();
+        if ok >= LANES {
+            self.flush();
         }
+    }
+
+    fn flush(&mut self) {
+        if self.pending.is_empty() {
+            return;
+        }
+        let outs = std::mem::take(&mut self.pending);
+        let ok = outs.iter().filter(|(_, o)| o.status == Status::Ok).count();
+        let recs = match queue_width(ok) {
+            16 => test_outcomes::<16>(self.specs, outs, self.since.elapsed()),
+            8 => test_outcomes::<8>(self.specs, outs, self.since.elapsed()),
+            4 => test_outcomes::<4>(self.specs, outs, self.since.elapsed()),
+            2 => test_outcomes::<2>(self.specs, outs, self.since.elapsed()),
+            _ => test_outcomes::<1>(self.specs, outs, self.since.elapsed()),
+        };
+        self.since = Instant::now();
+        (self.emit)(recs);
+    }
+}
+
+/// Train and test `runs` on the current rayon pool: one [`AgentPool`] per pack key, drained
+/// by as many rayon tasks as it has lanes' worth of agents, up to `threads`. `emit` gets
+/// every record (from any thread). Returns the training lane-steps, the pools and the
+/// widest first pack. `stop` stops loading fresh agents; agents in flight finish.
+pub fn train_and_test(
+    runs: Vec<RunSpec>,
+    threads: usize,
+    stop: &AtomicBool,
+    emit: &(dyn Fn(Vec<RunRecord>) + Sync),
+) -> (LaneSteps, usize, usize) {
+    let pools: Vec<AgentPool> = group_runs(runs).into_iter().map(AgentPool::new).collect();
+    let lanes = pools
+        .iter()
+        .map(|p| queue_width(p.len()))
+        .max()
+        .unwrap_or(0);
+    let tasks: Vec<&AgentPool> = pools
+        .iter()
+        .flat_map(|p| std::iter::repeat_n(p, threads.min(p.len().div_ceil(LANES)).max(1)))
+        .collect();
+    let alive = AtomicU64::new(0);
+    let computed = AtomicU64::new(0);
+    tasks.into_par_iter().for_each(|pool| {
+        let (s, _) = drain_pool(pool, stop, &mut |recs| emit(recs));
+        alive.fetch_add(s.alive, Ordering::Relaxed);
+        computed.fetch_add(s.computed, Ordering::Relaxed);
+    });
+    let steps = LaneSteps {
+        alive: alive.into_inner(),
+        computed: computed.into_inner(),
     };
-    let steps = train_queue::<L>(cfg, &mut next, &mut done);
-    flush(&mut pending, &mut since);
-    steps
+    (steps, pools.len(), lanes)
 }
 
 /// Test the trained agents among `outs` (≤ L of them) on L lanes, and make their records.
@@ -449,14 +610,7 @@ pub fn run_sweep(
         }
     }
     let threads = opts.threads.max(1);
-    let queues = make_queues(todo, threads);
-    summary.lanes = queues
-        .iter()
-        .map(|q| queue_width(q.len()))
-        .max()
-        .unwrap_or(0);
-    summary.queues = queues.len();
-    let pending: u64 = queues.iter().map(|q| q.len() as u64).sum();
+    let pending = todo.len() as u64;
     let mut rep = Reporter::new(opts.progress, pending);
 
     let pool = rayon::ThreadPoolBuilder::new()
@@ -469,7 +623,7 @@ pub fn run_sweep(
     let backlog = (4 * opts.commit_runs / LANES).max(2 * threads);
     let (tx, rx) = mpsc::sync_channel::<Vec<RunRecord>>(backlog);
     let stop = cancel.clone();
-    let (written, lane_steps) = std::thread::scope(|s| {
+    let (written, (lane_steps, pools, lanes)) = std::thread::scope(|s| {
         // The writer: Parquet encoding and commits on their own thread, at a lower CPU
         // priority than the training threads, so that on a machine with `threads` cores it
         // runs in the time the trainers leave (a queue's tail), not in theirs; the backlog
@@ -481,30 +635,19 @@ pub fn run_sweep(
                 write_records(rx, &ds, opts, &shard_label, &cancel, &mut rep)
             })
             .expect("cannot start the writer thread");
-        let alive = AtomicU64::new(0);
-        let computed = AtomicU64::new(0);
-        pool.install(|| {
-            queues.into_par_iter().for_each_with(tx, |tx, queue| {
-                if stop.load(Ordering::SeqCst) {
-                    return;
-                }
-                // The writer only hangs up on a write error; then there is nothing to do.
-                let s = run_queue(&queue, queue_width(queue.len()), &stop, &mut |recs| {
-                    let _ = tx.send(recs);
-                });
-                alive.fetch_add(s.alive, Ordering::Relaxed);
-                computed.fetch_add(s.computed, Ordering::Relaxed);
-            })
-        });
-        let steps = LaneSteps {
-            alive: alive.into_inner(),
-            computed: computed.into_inner(),
+        // The writer only hangs up on a write error; then there is nothing to do.
+        let emit = move |recs: Vec<RunRecord>| {
+            let _ = tx.send(recs);
         };
-        (writer.join().expect("writer thread panicked"), steps)
+        let run = pool.install(|| train_and_test(todo, threads, &stop, &emit));
+        drop(emit);
+        (writer.join().expect("writer thread panicked"), run)
     });
     rep.finish();
     let w = written?;
     summary.lane_steps = lane_steps;
+    summary.queues = pools;
+    summary.lanes = lanes;
     summary.env_steps = w.env_steps;
     summary.diverged = w.diverged;
     // The last part and runs.parquet are written here, at normal priority: nothing trains now.

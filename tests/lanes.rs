@@ -10,10 +10,13 @@
 //! The reference: while both trainers existed these tests compared them outcome by outcome
 //! and printed a hash of the lockstep trainer's outcomes per call; those hashes are the
 //! expected values below (the lockstep trainer was then deleted). Also here: a queue of
-//! agents on L lane slots gives each agent the outcome it has alone.
+//! agents on L lane slots gives each agent the outcome it has alone, and so does an agent
+//! handed over between packs of other widths at its episode boundaries (the sweep's tail).
 
 use rsem::config::{Baseline, Reduce, RunConfig, Status, Weighting};
-use rsem::em::{train_pack, train_queue, Agent, TrainOutcome, LANES};
+use rsem::em::{
+    train_lanes, train_pack, train_queue, Agent, Job, LaneSource, Migrant, TrainOutcome, LANES,
+};
 use rsem::optim::{OptimizerKind, Schedule};
 
 fn bits(o: &TrainOutcome) -> (Vec<u32>, Vec<u64>, String, u64) {
@@ -311,4 +314,105 @@ fn queue_lane_steps_count_every_transition() {
     assert_eq!(counts.computed % 4, 0);
     assert!(counts.computed >= counts.alive && counts.computed < 4 * counts.alive);
     assert!(counts.occupancy() > 0.0 && counts.occupancy() <= 1.0);
+}
+
+/// A source that hands a pack's agents over whenever the trainer asks (a pack at most half
+/// full), keeps the migrants, and records at which episodes they left.
+struct HandOver {
+    jobs: Vec<Job>,
+    migrants: Vec<Migrant>,
+    outs: Vec<Option<TrainOutcome>>,
+    /// (episode, episodes_per_iter) of every hand-over, to see what was exercised.
+    left_at: Vec<usize>,
+}
+
+impl LaneSource for HandOver {
+    fn next(&mut self) -> Option<Job> {
+        self.jobs.pop()
+    }
+    fn hand_over(&mut self, _live: usize, _lanes: usize) -> bool {
+        true
+    }
+    fn handed(&mut self, m: Migrant) {
+        self.left_at.push(m.episode());
+        self.migrants.push(m);
+    }
+    fn done(&mut self, id: usize, o: TrainOutcome) {
+        assert!(self.outs[id].is_none(), "agent {id} finished twice");
+        self.outs[id] = Some(o);
+    }
+}
+
+/// Tail hand-over (`em::Migrant`): agents that leave a pack at an episode boundary — with
+/// their parameters, optimisers, critic and a part-filled iteration buffer (N > 1) — and
+/// resume in packs of other widths, over and over, end with the bits they have trained
+/// alone (lengths, returns, parameters, status, steps).
+#[test]
+fn handed_over_agents_equal_training_alone() {
+    let base = RunConfig {
+        train_episodes: 48,
+        ..RunConfig::default()
+    };
+    for cfg in [
+        base.clone(),
+        RunConfig {
+            episodes_per_iter: 4,
+            m_steps: 2,
+            baseline: Baseline::Critic,
+            ..base.clone()
+        },
+        RunConfig {
+            episodes_per_iter: 3,
+            baseline: Baseline::Standardize,
+            ..base.clone()
+        },
+    ] {
+        let queue = agents(11);
+        let alone: Vec<TrainOutcome> = queue
+            .iter()
+            .map(|a| train_pack::<1>(&cfg, std::slice::from_ref(a)).remove(0))
+            .collect();
+        let mut src = HandOver {
+            jobs: queue
+                .iter()
+                .enumerate()
+                .rev()
+                .map(|(i, &a)| Job::Fresh(i, a))
+                .collect(),
+            migrants: Vec::new(),
+            outs: vec![None; queue.len()],
+            left_at: Vec::new(),
+        };
+        // Packs of 8, 4, 2 lanes in turn, each resuming what the previous one handed over
+        // (a pack of 1 never hands over, so the widths stay ≥ 2 until the last rounds).
+        let mut round = 0;
+        loop {
+            let steps = match round % 3 {
+                0 => train_lanes::<8>(&cfg, &mut src),
+                1 => train_lanes::<4>(&cfg, &mut src),
+                _ => train_lanes::<2>(&cfg, &mut src),
+            };
+            assert!(steps.alive <= steps.computed);
+            round += 1;
+            if src.migrants.is_empty() {
+                break;
+            }
+            src.jobs = src.migrants.drain(..).rev().map(Job::Resume).collect();
+            assert!(round < 10_000, "hand-overs do not end");
+        }
+        assert!(round > 3, "too few hand-overs to test anything");
+        if cfg.episodes_per_iter > 1 {
+            let n = cfg.episodes_per_iter as usize;
+            assert!(
+                src.left_at.iter().any(|e| e % n != 0),
+                "no agent left mid-iteration (with a part-filled buffer)"
+            );
+        }
+        for (i, (o, a)) in src.outs.iter().zip(&alone).enumerate() {
+            let o = o.as_ref().expect("every agent finishes");
+            assert_eq!(bits(o), bits(a), "agent {i}, cfg {cfg:?}");
+            let rb = |o: &TrainOutcome| o.returns.iter().map(|r| r.to_bits()).collect::<Vec<_>>();
+            assert_eq!(rb(o), rb(a), "returns of agent {i}");
+        }
+    }
 }
