@@ -32,6 +32,9 @@
 //! vectorised along the hidden units, [`lane_m_step`]) and starts its next episode, and a
 //! lane whose agent is done takes the next agent of the queue. Lanes never read each
 //! other's data, so an agent's outcome equals that agent trained alone (`tests/lanes.rs`).
+//! The same trainer on a [`LaneSource`] ([`train_lanes`]) can also hand its agents over
+//! between two episodes ([`Migrant`]) and resume agents handed over by other packs: the
+//! sweep uses it to pack a group's last agents together ([`crate::sweep`]).
 
 use crate::config::{Baseline, Reduce, RunConfig, Status, Weighting};
 use crate::critic::{self, CriticLayout};
@@ -385,7 +388,7 @@ isa_dispatch! {
 /// another pack and was handed over there at an episode boundary ([`Migrant`]).
 pub enum Job {
     Fresh(usize, Agent),
-    Resume(Migrant),
+    Resume(Box<Migrant>),
 }
 
 /// An agent between two of its training episodes, with everything its next episodes depend
@@ -940,7 +943,7 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                             right,
                             d,
                             rew,
-                        } = m;
+                        } = *m;
                         for (pp, v) in params.iter_mut().zip(&la.params) {
                             pp[l] = v[0];
                         }

@@ -193,7 +193,7 @@ impl AgentPool {
         let mut s = self.state.lock().expect("pool lock");
         if let Some(m) = s.migrants.pop_front() {
             self.waiting.fetch_sub(1, Ordering::AcqRel);
-            return Some(Job::Resume(m));
+            return Some(Job::Resume(Box::new(m)));
         }
         if stop.load(Ordering::Relaxed) || s.next == self.specs.len() {
             return None;

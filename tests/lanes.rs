@@ -397,7 +397,12 @@ fn handed_over_agents_equal_training_alone() {
             if src.migrants.is_empty() {
                 break;
             }
-            src.jobs = src.migrants.drain(..).rev().map(Job::Resume).collect();
+            src.jobs = src
+                .migrants
+                .drain(..)
+                .rev()
+                .map(|m| Job::Resume(Box::new(m)))
+                .collect();
             assert!(round < 10_000, "hand-overs do not end");
         }
         assert!(round > 3, "too few hand-overs to test anything");
