@@ -481,13 +481,7 @@ fn figures(
     out_dir: &Path,
 ) -> Result<Vec<(PathBuf, PathBuf)>> {
     let betas: Vec<f64> = groups.iter().map(|g| g.beta).collect();
-    let both = betas.iter().any(|&b| b < 0.0) && betas.iter().any(|&b| b > 0.0);
-    let c = betas
-        .iter()
-        .map(|b| b.abs())
-        .filter(|&b| b > 0.0)
-        .fold(f64::INFINITY, f64::min);
-    let symlog = (both && c.is_finite()).then_some(c);
+    let symlog = plot::symlog_threshold(&betas);
     let xlabel = if symlog.is_some() {
         "β (risk parameter), symmetric-log scale"
     } else {

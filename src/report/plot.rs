@@ -781,6 +781,19 @@ pub fn symlog(x: f64, c: f64) -> f64 {
     x.signum() * (1.0 + x.abs() / c).log10()
 }
 
+/// The symlog scale for axis values `xs`: `Some(c)` with `c` = the smallest nonzero |x|
+/// when the values have both signs (so every value off 0 sits in the log part), `None`
+/// (a linear axis) otherwise.
+pub fn symlog_threshold(xs: &[f64]) -> Option<f64> {
+    let both = xs.iter().any(|&x| x < 0.0) && xs.iter().any(|&x| x > 0.0);
+    let c = xs
+        .iter()
+        .map(|x| x.abs())
+        .filter(|&x| x > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    (both && c.is_finite()).then_some(c)
+}
+
 /// Inverse of [`symlog`].
 pub fn symlog_inv(t: f64, c: f64) -> f64 {
     t.signum() * c * (10f64.powf(t.abs()) - 1.0)

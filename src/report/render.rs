@@ -622,13 +622,7 @@ pub fn figures(
             .iter()
             .filter_map(|r| r.key.axes[xpos].as_f64())
             .collect();
-        let both_signs = xs.iter().any(|&x| x < 0.0) && xs.iter().any(|&x| x > 0.0);
-        let c = xs
-            .iter()
-            .map(|x| x.abs())
-            .filter(|&x| x > 0.0)
-            .fold(f64::INFINITY, f64::min);
-        let symlog = (both_signs && c.is_finite()).then_some(c);
+        let symlog = plot::symlog_threshold(&xs);
         for (model, rs) in facets {
             let mut panels = Vec::new();
             for (si, ptitle, ylabel) in &panels_def {
