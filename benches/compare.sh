@@ -5,21 +5,30 @@
 #   QUICK=1 benches/compare.sh    # quick: peers in PEERS_QUICK mode (rsem still runs the grid)
 #
 # Builds rsem (release); runs `rsem run` on the paper grid (300 agents × (1000 train + 500
-# test episodes)) with --threads 1 and 2 and reads real env-steps/s from its summary line;
+# test episodes)) with --threads 1 and 2, alternating, ROUNDS times (default 5: one run is
+# ≈ 1 s, so a single pair is noise-dominated), and reads real env-steps/s from each run's
+# summary line; the table uses the median of each thread count;
 # runs examples/fingerprint (48 paper-protocol agents in packs of 16 on one thread) for the
 # per-agent train and test times, per-phase throughput, lane occupancy and raw SoA stepping;
 # runs benches/peers/run_peers.sh; then prints a table of ratios (rsem / peer, real env-steps
 # per second, same workload) and writes results/bench/<date>-<cpu>.md and .jsonl with the
 # date, CPU model, core count, rustc and Python package versions.
 #
-# Knobs: QUICK=1; PEERS_VENV, PEERS_NO_INSTALL (passed to run_peers.sh); OUT_DIR (default
-# results/bench). The machine may be shared: the load average is recorded with the results,
+# Knobs: QUICK=1; ROUNDS (default 5); PEERS_VENV, PEERS_NO_INSTALL, PEERS_*_ARGS (passed to
+# run_peers.sh; PEERS_JAX_ARGS defaults to --agents 300, the paper grid's agent count, so the
+# JAX ratio compares the same 300 agents); OUT_DIR (default results/bench). The machine may be shared: the load average is recorded with the results,
 # and every number in one table comes from the same invocation.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT_DIR="${OUT_DIR:-results/bench}"
 MODE=full
 if [[ -n "${QUICK:-}" && "${QUICK}" != 0 ]]; then MODE=quick; fi
+ROUNDS="${ROUNDS:-5}"
+if [[ ! "$ROUNDS" =~ ^[1-9][0-9]?$ ]]; then
+    echo "[compare] ROUNDS must be an integer 1..99, got '$ROUNDS'" >&2
+    exit 2
+fi
+if [[ "$MODE" == full ]]; then export PEERS_JAX_ARGS="${PEERS_JAX_ARGS:---agents 300}"; fi
 log() { echo "[compare] $*" >&2; }
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
@@ -31,21 +40,26 @@ cargo test --release --no-run --quiet
 
 rsem_jsonl="$tmp/rsem.jsonl"
 : > "$rsem_jsonl"
-for threads in 1 2; do
-    log "rsem run (paper grid) --threads $threads"
-    t0=$(date +%s.%N)
-    target/release/rsem run --out "$tmp/paper-$threads" --threads "$threads" 2> "$tmp/run-$threads.err"
-    t1=$(date +%s.%N)
-    line="$(grep -E 'env-steps in' "$tmp/run-$threads.err" | tail -1)"
-    echo "$line" >&2
-    python3 - "$line" "$threads" "$t0" "$t1" >> "$rsem_jsonl" <<'PY'
+for round in $(seq 1 "$ROUNDS"); do
+    for threads in 1 2; do
+        log "rsem run (paper grid) --threads $threads, round $round/$ROUNDS"
+        rm -rf "$tmp/paper"
+        t0=$(date +%s.%N)
+        target/release/rsem run --out "$tmp/paper" --threads "$threads" 2> "$tmp/run.err"
+        t1=$(date +%s.%N)
+        line="$(grep -E 'env-steps in' "$tmp/run.err" | tail -1)"
+        echo "$line" >&2
+        python3 - "$line" "$threads" "$t0" "$t1" "$round" >> "$rsem_jsonl" <<'PY'
 import json, re, sys
-line, threads, t0, t1 = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
+line, threads, t0, t1, rnd = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
 m = re.search(r"([\d.]+)M env-steps in ([\d.]+)s \(([\d.]+)M/s", line)
-print(json.dumps({"peer": "rsem", "what": "paper_grid", "threads": threads, "agents": 300,
+occ = re.search(r"lane occupancy ([\d.]+)%", line)
+print(json.dumps({"peer": "rsem", "what": "paper_grid", "threads": threads, "round": rnd, "agents": 300,
                   "env_steps": round(float(m.group(1)) * 1e6), "sweep_s": float(m.group(2)),
-                  "steps_per_s": float(m.group(3)) * 1e6, "process_wall_s": round(t1 - t0, 3)}))
+                  "steps_per_s": float(m.group(3)) * 1e6, "process_wall_s": round(t1 - t0, 3),
+                  "lane_occupancy": float(occ.group(1)) / 100 if occ else None}))
 PY
+    done
 done
 log "rsem fingerprint example (48 agents, 1 thread: per-agent train/test times)"
 target/release/examples/fingerprint 48 2> "$tmp/fp.err" > "$tmp/fp.out"
@@ -76,11 +90,23 @@ for p in peers:
 date = datetime.datetime.now().strftime("%Y-%m-%d")
 meta = {"date": date, "cpu": cpu, "cores": cores, "rustc": rustc, "mode": mode,
         "loadavg": load, "python_versions": versions}
-grid = {r["threads"]: r for r in rsem if r.get("what") == "paper_grid"}
+import statistics
+def grid_runs(t):
+    return [r for r in rsem if r.get("what") == "paper_grid" and r["threads"] == t]
 fp = next(r for r in rsem if r.get("what") == "agents_1thread")
-r1, r2 = grid[1]["steps_per_s"], grid[2]["steps_per_s"]
-rows = [("rsem, paper grid, 1 thread (train+test, Parquet written)", r1, "", ""),
-        ("rsem, paper grid, 2 threads", r2, "", f"2-thread efficiency {r2 / (2 * r1):.0%}"),
+r1 = statistics.median(r["steps_per_s"] for r in grid_runs(1))
+r2 = statistics.median(r["steps_per_s"] for r in grid_runs(2))
+s1 = statistics.median(r["sweep_s"] for r in grid_runs(1))
+s2 = statistics.median(r["sweep_s"] for r in grid_runs(2))
+# Efficiency per round (a 2-thread run against the 1-thread run just before it) as well as
+# of the medians: the spread says how much of the figure is noise.
+per_round = sorted(b["steps_per_s"] / (2 * a["steps_per_s"]) for a, b in zip(grid_runs(1), grid_runs(2)))
+occ2 = [r["lane_occupancy"] for r in grid_runs(2) if r.get("lane_occupancy") is not None]
+n = len(grid_runs(1))
+spread = f"; per round {per_round[0]:.1%}–{per_round[-1]:.1%}" if n > 1 else ""
+occ_note = f"; lane occupancy {min(occ2):.1%}–{max(occ2):.1%}" if occ2 else ""
+rows = [(f"rsem, paper grid, 1 thread (train+test, Parquet written; median of {n}: {s1:.2f} s)", r1, "", ""),
+        (f"rsem, paper grid, 2 threads (median of {n}: {s2:.2f} s)", r2, "", f"2-thread efficiency {r2 / (2 * r1):.1%}{spread}{occ_note}"),
         ("rsem, training only, 1 thread, packs of 16", fp["train_steps_per_s"], "", f"lane occupancy {fp['train_lane_occupancy']:.0%}"),
         ("rsem, test runs only, 1 thread", fp["test_steps_per_s"], "", ""),
         ("rsem, raw SoA stepping, 1024 lanes, 1 thread", fp["raw_env_lane_steps_per_s"], "", "lane-steps/s")]

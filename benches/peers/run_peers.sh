@@ -25,6 +25,8 @@ set -euo pipefail
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 OUT="${1:-/tmp/peers.jsonl}"
 VENV="${PEERS_VENV:-$HERE/.venv}"
+# Peers run from $HERE: a relative PEERS_VENV (e.g. benches/peers/.venv) means the caller's directory.
+case "$VENV" in /*) ;; *) VENV="$PWD/$VENV" ;; esac
 PYTHON="${PEERS_PYTHON:-python3}"
 MODE=full
 if [[ -n "${PEERS_QUICK:-}" && "${PEERS_QUICK}" != 0 ]]; then MODE=quick; fi
