@@ -38,8 +38,8 @@
 
 use crate::config::{Baseline, Reduce, RunConfig, Status, Weighting};
 use crate::critic::{self, CriticLayout};
-use crate::env::{reward_to_go_rewards, train_env_index, CartPole, Env, EnvKind};
-use crate::optim::{step_size, AdamParams, Optimizer, ScheduleUnit};
+use crate::env::{reward_to_go_rewards_into, train_env_index, CartPole, Env, EnvKind};
+use crate::optim::{step_size, AdamParams, BiasCorrections, Optimizer, ScheduleUnit};
 use crate::policy::{self, Layout};
 use crate::real::Real;
 use crate::risky_chain::RiskyChain;
@@ -112,63 +112,92 @@ pub fn step_weights(
     norm_exp: i32,
     baseline: Baseline,
 ) -> Vec<Vec<f64>> {
-    let ret = |ep: &Vec<f64>, t: usize| match weighting {
-        Weighting::RewardToGo => ep[t],
-        Weighting::Trajectory => ep[0],
-    };
+    let flat: Vec<f64> = rtg.iter().flatten().copied().collect();
+    let lens: Vec<u32> = rtg.iter().map(|e| e.len() as u32).collect();
+    let mut w = Vec::with_capacity(flat.len());
+    step_weights_into(&flat, &lens, beta, weighting, norm_exp, baseline, &mut w);
+    let mut at = 0;
+    rtg.iter()
+        .map(|ep| {
+            let e = w[at..at + ep.len()].to_vec();
+            at += ep.len();
+            e
+        })
+        .collect()
+}
+
+/// [`step_weights`] on the episodes laid out back to back: `rtg` holds episode i's
+/// reward-to-go at its place after the `lens[..i]` steps before it; the weights go to `w`
+/// (cleared first) in the same layout. The trainer's form: no allocation per episode.
+pub fn step_weights_into(
+    rtg: &[f64],
+    lens: &[u32],
+    beta: f64,
+    weighting: Weighting,
+    norm_exp: i32,
+    baseline: Baseline,
+    w: &mut Vec<f64>,
+) {
+    w.clear();
     let shift = norm_exp as f64 * std::f64::consts::LN_2;
+    // × 2^{−j} as (2^{−1000})^n · 2^{−j'} with j = 1000·n + j', 0 < j' ≤ 1000 where j > 1000:
+    // factors that are normal f64s, so the product is exact unless it is subnormal.
+    let (mut j, mut n_big) = (norm_exp, 0u32);
+    while j > 1000 {
+        n_big += 1;
+        j -= 1000;
+    }
+    let (big, last) = (2f64.powi(-1000), 2f64.powi(-j));
     let weight = |x: f64| {
         let e = x.exp();
         if norm_exp == 0 {
             e
         } else if e.is_finite() {
-            // × 2^{−j} in factors that are normal f64s: exact unless the result is subnormal.
-            let (mut v, mut j) = (e, norm_exp);
-            while j > 1000 {
-                v *= 2f64.powi(-1000);
-                j -= 1000;
+            let mut v = e;
+            for _ in 0..n_big {
+                v *= big;
             }
-            v * 2f64.powi(-j)
+            v * last
         } else {
             (x - shift).exp()
         }
     };
-    let mut w: Vec<Vec<f64>> = if beta == 0.0 {
-        rtg.iter()
-            .map(|ep| (0..ep.len()).map(|t| ret(ep, t)).collect())
-            .collect()
-    } else {
-        rtg.iter()
-            .map(|ep| (0..ep.len()).map(|t| weight(beta * ret(ep, t))).collect())
-            .collect()
-    };
+    let mut at = 0;
+    for &n in lens {
+        let ep = &rtg[at..at + n as usize];
+        at += n as usize;
+        for t in 0..ep.len() {
+            let r = match weighting {
+                Weighting::RewardToGo => ep[t],
+                Weighting::Trajectory => ep[0],
+            };
+            w.push(if beta == 0.0 { r } else { weight(beta * r) });
+        }
+    }
     // `Critic`: the weights returned are the critic's targets y_t; the trainer subtracts
     // V_φ(s_t) itself (it needs the states, which this function does not see).
     let batch = match baseline {
         Baseline::None | Baseline::Critic => false,
         Baseline::BatchMean | Baseline::Standardize => true,
     };
-    if batch {
-        let n: usize = w.iter().map(|e| e.len()).sum();
-        if n > 0 {
-            let mean = w.iter().flatten().sum::<f64>() / n as f64;
-            let scale = if baseline == Baseline::Standardize {
-                let ss: f64 = w.iter().flatten().map(|v| (v - mean) * (v - mean)).sum();
-                let std = if n > 1 {
-                    (ss / (n - 1) as f64).sqrt()
-                } else {
-                    0.0
-                };
-                1.0 / (std + f32::EPSILON as f64)
+    let n = w.len();
+    if batch && n > 0 {
+        let mean = w.iter().sum::<f64>() / n as f64;
+        let scale = if baseline == Baseline::Standardize {
+            let ss: f64 = w.iter().map(|v| (v - mean) * (v - mean)).sum();
+            let std = if n > 1 {
+                (ss / (n - 1) as f64).sqrt()
             } else {
-                1.0
+                0.0
             };
-            for v in w.iter_mut().flatten() {
-                *v = (*v - mean) * scale;
-            }
+            1.0 / (std + f32::EPSILON as f64)
+        } else {
+            1.0
+        };
+        for v in w.iter_mut() {
+            *v = (*v - mean) * scale;
         }
     }
-    w
 }
 
 /// log(mean(e^x)) without overflow.
@@ -224,6 +253,7 @@ fn critic_m_step<T: Real>(
     targets: &[T],
     grad: &mut [[T; 1]],
     k: usize,
+    bcs: &mut BiasCorrections,
 ) -> bool {
     let lr = cfg.effective_critic_lr();
     for _ in 0..cfg.critic_steps {
@@ -236,7 +266,7 @@ fn critic_m_step<T: Real>(
             g[0] = -g[0];
         }
         let (a, t) = schedule_at_lr(cfg, lr, k, opt.steps_taken());
-        opt.ascend_at(p, grad, a, t);
+        opt.ascend_corrected(p, grad, a, bcs.at(t));
         if p.iter().any(|v| !v[0].is_finite()) {
             return true;
         }
@@ -534,6 +564,7 @@ fn lane_m_step<T: Real>(
     w: &[T],
     s: &mut LaneScratch<T>,
     k: usize,
+    bcs: &mut BiasCorrections,
 ) -> bool {
     for m in 0..cfg.m_steps {
         if lay.hidden == 16 {
@@ -546,7 +577,7 @@ fn lane_m_step<T: Real>(
             g[0] *= sign;
         }
         let (lr, t) = schedule_at(cfg, k, opt.steps_taken());
-        opt.ascend_at(p, grad, lr, t);
+        opt.ascend_corrected(p, grad, lr, bcs.at(t));
         if grad.iter().any(|g| !g[0].is_finite()) || p.iter().any(|v| !v[0].is_finite()) {
             return true;
         }
@@ -875,6 +906,10 @@ fn train_env<const L: usize, E: Env<f32, L>>(
     let mut rew_buf = vec![0.0f64; L * cap];
     let mut reward = [0.0f64; L];
     let mut w_buf = vec![0.0f32; cap];
+    // The iteration's reward-to-go and f64 weights (scratch, reused every iteration).
+    let mut rtg_buf = vec![0.0f64; cap];
+    let mut w64: Vec<f64> = Vec::with_capacity(cap);
+    let mut bcs = BiasCorrections::new(adam);
     // Critic scratch: V_φ(s_t), the targets y_t, the critic's gradient.
     let (ccap, cgrad) = if use_critic { (cap, cnp) } else { (0, 0) };
     let mut v_buf = vec![0.0f32; ccap];
@@ -1006,22 +1041,23 @@ fn train_env<const L: usize, E: Env<f32, L>>(
             if la.episode.is_multiple_of(n_ep) {
                 // ---- Lane l's iteration k: E-step weights, baseline, M-step.
                 let k = la.episode / n_ep - 1;
-                let mut at = l * cap;
-                let rtg: Vec<Vec<f64>> = la.lengths[la.lengths.len() - n_ep..]
-                    .iter()
-                    .map(|&n| {
-                        let r = reward_to_go_rewards(&rew_buf[at..at + n as usize], cfg.gamma);
-                        at += n as usize;
-                        r
-                    })
-                    .collect();
-                let w = step_weights(
-                    &rtg,
+                let lens = &la.lengths[la.lengths.len() - n_ep..];
+                let mut at = 0;
+                for &n in lens {
+                    let ep = l * cap + at..l * cap + at + n as usize;
+                    reward_to_go_rewards_into(&rew_buf[ep], cfg.gamma, &mut rtg_buf[at..]);
+                    at += n as usize;
+                }
+                step_weights_into(
+                    &rtg_buf[..at],
+                    lens,
                     la.agent.beta,
                     cfg.weighting,
                     la.norm_exp,
                     cfg.baseline,
+                    &mut w64,
                 );
+                let w = &w64;
                 let steps = fill[l];
                 let red = match cfg.reduce {
                     Reduce::Sum => 1.0,
@@ -1037,7 +1073,7 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                     for ((wt, yt), (&y, &v)) in w_buf
                         .iter_mut()
                         .zip(y_buf.iter_mut())
-                        .zip(w.iter().flatten().zip(&v_buf[..steps]))
+                        .zip(w.iter().zip(&v_buf[..steps]))
                     {
                         *yt = y as f32;
                         *wt = ((y - v as f64) * red) as f32;
@@ -1051,13 +1087,14 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                         &y_buf[..steps],
                         &mut cgrad_buf,
                         k,
+                        &mut bcs,
                     );
                 } else {
-                    for (wt, &v) in w_buf.iter_mut().zip(w.iter().flatten()) {
+                    for (wt, &v) in w_buf.iter_mut().zip(w.iter()) {
                         *wt = (v * red) as f32;
                     }
                 }
-                let finite = w.iter().flatten().all(|v| v.is_finite())
+                let finite = w.iter().all(|v| v.is_finite())
                     && (!use_critic || w_buf[..steps].iter().all(|v| v.is_finite()));
                 fill[l] = 0;
                 let diverged = !finite
@@ -1074,6 +1111,7 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                         &w_buf[..steps],
                         &mut scratch,
                         k,
+                        &mut bcs,
                     );
                 if diverged || la.episode == iters * n_ep {
                     let la = lanes[l].take().expect("lane has an agent");

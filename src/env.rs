@@ -152,10 +152,18 @@ impl<T: Real, const L: usize> Env<T, L> for CartPole<T, L> {
 /// (`acc = r_t + γ·acc`), so all-ones rewards give its bits exactly.
 pub fn reward_to_go_rewards(rewards: &[f64], gamma: f64) -> Vec<f64> {
     let mut r = vec![0.0; rewards.len()];
+    reward_to_go_rewards_into(rewards, gamma, &mut r);
+    r
+}
+
+/// [`reward_to_go_rewards`] into `out[..rewards.len()]` (the trainer's per-lane scratch:
+/// no allocation per episode).
+#[inline]
+pub fn reward_to_go_rewards_into(rewards: &[f64], gamma: f64, out: &mut [f64]) {
+    let out = &mut out[..rewards.len()];
     let mut acc = 0.0;
     for t in (0..rewards.len()).rev() {
         acc = rewards[t] + gamma * acc;
-        r[t] = acc;
+        out[t] = acc;
     }
-    r
 }

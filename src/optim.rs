@@ -123,6 +123,20 @@ impl<T: Real, const L: usize> Optimizer<T, L> {
     /// plus one under [`ScheduleUnit::Iteration`]).
     #[inline(always)]
     pub fn ascend_at(&mut self, params: &mut [[T; L]], g: &[[T; L]], lr: f64, t: u64) {
+        let bc = bias_correction(self.adam, t);
+        self.ascend_corrected(params, g, lr, bc);
+    }
+
+    /// [`Optimizer::ascend_at`] with Adam's bias corrections `bc` = [`bias_correction`] at
+    /// that `t`, e.g. from a [`BiasCorrections`] table (SGD ignores them).
+    #[inline(always)]
+    pub fn ascend_corrected(
+        &mut self,
+        params: &mut [[T; L]],
+        g: &[[T; L]],
+        lr: f64,
+        bc: (f64, f64),
+    ) {
         self.t += 1;
         match self.kind {
             OptimizerKind::Sgd => {
@@ -135,8 +149,7 @@ impl<T: Real, const L: usize> Optimizer<T, L> {
             }
             OptimizerKind::Adam => {
                 let AdamParams { beta1, beta2, eps } = self.adam;
-                let bc1 = 1.0 - beta1.powi(t as i32);
-                let bc2 = 1.0 - beta2.powi(t as i32);
+                let (bc1, bc2) = bc;
                 let step = T::from_f64(lr / bc1);
                 let bc2_sqrt = T::from_f64(bc2.sqrt());
                 let (b1, b2) = (T::from_f64(beta1), T::from_f64(beta2));
@@ -157,5 +170,47 @@ impl<T: Real, const L: usize> Optimizer<T, L> {
                 }
             }
         }
+    }
+}
+
+/// Adam's bias corrections at step index t ≥ 1: (1 − β₁ᵗ, 1 − β₂ᵗ).
+#[inline]
+pub fn bias_correction(adam: AdamParams, t: u64) -> (f64, f64) {
+    (
+        1.0 - adam.beta1.powi(t as i32),
+        1.0 - adam.beta2.powi(t as i32),
+    )
+}
+
+/// [`bias_correction`] for t = 1, 2, …, computed once per t and kept: a trainer's agents
+/// share Adam's β₁, β₂, and `powi` (a chain of dependent multiplications, ~10² cycles) was
+/// a visible part of the cost of a short episode's M-step. Same values as computing them.
+#[derive(Clone, Debug)]
+pub struct BiasCorrections {
+    adam: AdamParams,
+    table: Vec<(f64, f64)>,
+}
+
+impl BiasCorrections {
+    pub fn new(adam: AdamParams) -> Self {
+        BiasCorrections {
+            adam,
+            table: Vec::new(),
+        }
+    }
+
+    /// The corrections at t. Kept for 1 ≤ t ≤ 2²⁰ (≤ 16 MiB, however long a run is
+    /// configured); other t are computed each time.
+    #[inline]
+    pub fn at(&mut self, t: u64) -> (f64, f64) {
+        if t == 0 || t > 1 << 20 {
+            return bias_correction(self.adam, t);
+        }
+        let i = (t - 1) as usize;
+        while self.table.len() <= i {
+            let next = self.table.len() as u64 + 1;
+            self.table.push(bias_correction(self.adam, next));
+        }
+        self.table[i]
     }
 }

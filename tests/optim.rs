@@ -10,7 +10,9 @@
 //! Why: the paper's update is "Adam with decaying step sizes"; an off-by-one in the bias
 //! correction or a misplaced ε would change every trained agent.
 
-use rsem::optim::{step_size, AdamParams, Optimizer, OptimizerKind, Schedule};
+use rsem::optim::{
+    bias_correction, step_size, AdamParams, BiasCorrections, Optimizer, OptimizerKind, Schedule,
+};
 
 const THETA0: [f64; 4] = [0.5, -1.0, 2.0, 0.25];
 /// Ascent directions g_1, g_2, g_3 (component 2 is zero at steps 1 and 3).
@@ -238,4 +240,44 @@ fn schedules_at_k_0_1_10() {
     assert!((step_size(lr, Schedule::Inverse, 0.001, 10) - 0.009900990099009901).abs() <= 1e-17);
     // The paper's default (a = 0.001) halves α over 1000 updates.
     assert!((step_size(lr, Schedule::Inverse, 0.001, 1000) - 0.005).abs() <= 1e-17);
+}
+
+/// The trainer's table of Adam bias corrections gives the bits of computing them, at every
+/// t it stores, in any order of asking, and beyond what it stores; and stepping with them
+/// (`ascend_corrected`) is `ascend_at`.
+#[test]
+fn bias_correction_table_equals_computing_them() {
+    for adam in [
+        AdamParams::default(),
+        AdamParams {
+            beta1: 0.5,
+            beta2: 0.75,
+            eps: 0.0,
+        },
+    ] {
+        let mut table = BiasCorrections::new(adam);
+        let ts: Vec<u64> = (0..3000)
+            .chain([7, 1, 2999, 1 << 20, (1 << 20) + 1, u32::MAX as u64])
+            .collect();
+        for &t in &ts {
+            let (a, b) = table.at(t);
+            let (c, d) = bias_correction(adam, t);
+            assert_eq!(
+                (a.to_bits(), b.to_bits()),
+                (c.to_bits(), d.to_bits()),
+                "t = {t}"
+            );
+        }
+        assert_eq!(bias_correction(adam, 3).0, 1.0 - adam.beta1.powi(3));
+        let (mut p1, mut p2) = (vec![[0.5f32; 1], [-1.0]], vec![[0.5f32; 1], [-1.0]]);
+        let mut o1 = Optimizer::<f32, 1>::new(OptimizerKind::Adam, adam, 2);
+        let mut o2 = o1.clone();
+        for t in 1..=50u64 {
+            let g = [[0.1f32 * t as f32], [-0.3]];
+            o1.ascend_at(&mut p1, &g, 0.01, t);
+            o2.ascend_corrected(&mut p2, &g, 0.01, table.at(t));
+        }
+        assert_eq!(p1, p2);
+        assert_ne!(p1, vec![[0.5f32; 1], [-1.0]], "the steps moved θ");
+    }
 }
