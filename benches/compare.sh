@@ -40,6 +40,28 @@ cargo test --release --no-run --quiet
 
 rsem_jsonl="$tmp/rsem.jsonl"
 : > "$rsem_jsonl"
+ISAS=portable
+if grep -qw avx2 /proc/cpuinfo 2>/dev/null; then ISAS="portable avx2"; fi
+# record_run ERRFILE THREADS T0 T1 ROUND WHAT: one JSON line from a run's summary line.
+record_run() {
+    local line
+    line="$(grep -E 'env-steps in' "$1" | tail -1)"
+    echo "$line" >&2
+    python3 - "$line" "$2" "$3" "$4" "$5" "$6" >> "$rsem_jsonl" <<'PY'
+import json, re, sys
+line, threads, t0, t1, rnd, what = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5]), sys.argv[6]
+m = re.search(r"([\d.]+)M env-steps in ([\d.]+)s \(([\d.]+)M/s", line)
+occ = re.search(r"lane occupancy ([\d.]+)%", line)
+print(json.dumps({"peer": "rsem", "what": what, "threads": threads, "round": rnd, "agents": 300,
+                  "env_steps": round(float(m.group(1)) * 1e6), "sweep_s": float(m.group(2)),
+                  "steps_per_s": float(m.group(3)) * 1e6, "process_wall_s": round(t1 - t0, 3),
+                  "lane_occupancy": float(occ.group(1)) / 100 if occ else None}))
+PY
+}
+# Per round: the grid on 1 thread, on 2 threads, and — the machine's own ceiling for
+# 2-thread efficiency — two independent 1-thread runs at once (no sharing at all between
+# them, so whatever they lose against a lone 1-thread run is the hardware's: shared caches,
+# memory, clocks, a hypervisor's placement).
 for round in $(seq 1 "$ROUNDS"); do
     for threads in 1 2; do
         log "rsem run (paper grid) --threads $threads, round $round/$ROUNDS"
@@ -47,19 +69,40 @@ for round in $(seq 1 "$ROUNDS"); do
         t0=$(date +%s.%N)
         target/release/rsem run --out "$tmp/paper" --threads "$threads" 2> "$tmp/run.err"
         t1=$(date +%s.%N)
-        line="$(grep -E 'env-steps in' "$tmp/run.err" | tail -1)"
-        echo "$line" >&2
-        python3 - "$line" "$threads" "$t0" "$t1" "$round" >> "$rsem_jsonl" <<'PY'
-import json, re, sys
-line, threads, t0, t1, rnd = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
-m = re.search(r"([\d.]+)M env-steps in ([\d.]+)s \(([\d.]+)M/s", line)
-occ = re.search(r"lane occupancy ([\d.]+)%", line)
-print(json.dumps({"peer": "rsem", "what": "paper_grid", "threads": threads, "round": rnd, "agents": 300,
-                  "env_steps": round(float(m.group(1)) * 1e6), "sweep_s": float(m.group(2)),
-                  "steps_per_s": float(m.group(3)) * 1e6, "process_wall_s": round(t1 - t0, 3),
-                  "lane_occupancy": float(occ.group(1)) / 100 if occ else None}))
-PY
+        record_run "$tmp/run.err" "$threads" "$t0" "$t1" "$round" paper_grid
     done
+    log "two independent rsem runs (paper grid) --threads 1 at once, round $round/$ROUNDS"
+    rm -rf "$tmp/pair-a" "$tmp/pair-b"
+    t0=$(date +%s.%N)
+    target/release/rsem run --out "$tmp/pair-a" --threads 1 2> "$tmp/pair-a.err" &
+    pid=$!
+    target/release/rsem run --out "$tmp/pair-b" --threads 1 2> "$tmp/pair-b.err"
+    wait "$pid"
+    t1=$(date +%s.%N)
+    record_run "$tmp/pair-a.err" 1 "$t0" "$t1" "$round" pair_1thread
+    record_run "$tmp/pair-b.err" 1 "$t0" "$t1" "$round" pair_1thread
+    log "rsem run benches/peer-workload.yaml (the JAX peer's 300 agents at beta = 0) --threads 2, round $round/$ROUNDS"
+    rm -rf "$tmp/peer-workload"
+    t0=$(date +%s.%N)
+    target/release/rsem run benches/peer-workload.yaml --out "$tmp/peer-workload" --threads 2 2> "$tmp/pw.err"
+    t1=$(date +%s.%N)
+    record_run "$tmp/pw.err" 2 "$t0" "$t1" "$round" peer_workload
+    # The instruction-set paths on the paper grid (same bits on each; the default above is
+    # the best this CPU has), and baseline: critic against the paper grid's none.
+    for isa in $ISAS; do
+        log "rsem run (paper grid) --threads 2, RSEM_ISA=$isa, round $round/$ROUNDS"
+        rm -rf "$tmp/isa"
+        t0=$(date +%s.%N)
+        RSEM_ISA="$isa" target/release/rsem run --out "$tmp/isa" --threads 2 2> "$tmp/isa.err"
+        t1=$(date +%s.%N)
+        record_run "$tmp/isa.err" 2 "$t0" "$t1" "$round" "isa_$isa"
+    done
+    log "rsem run experiments/paper-critic.yaml --threads 2, round $round/$ROUNDS"
+    rm -rf "$tmp/critic"
+    t0=$(date +%s.%N)
+    target/release/rsem run experiments/paper-critic.yaml --out "$tmp/critic" --threads 2 2> "$tmp/critic.err"
+    t1=$(date +%s.%N)
+    record_run "$tmp/critic.err" 2 "$t0" "$t1" "$round" paper_critic
 done
 log "rsem fingerprint example (48 agents, 1 thread: per-agent train/test times)"
 target/release/examples/fingerprint 48 2> "$tmp/fp.err" > "$tmp/fp.out"
@@ -102,11 +145,37 @@ s2 = statistics.median(r["sweep_s"] for r in grid_runs(2))
 # of the medians: the spread says how much of the figure is noise.
 per_round = sorted(b["steps_per_s"] / (2 * a["steps_per_s"]) for a, b in zip(grid_runs(1), grid_runs(2)))
 occ2 = [r["lane_occupancy"] for r in grid_runs(2) if r.get("lane_occupancy") is not None]
+# The hardware's ceiling: a lone 1-thread run's throughput against that of each of two
+# independent 1-thread runs at the same time (their mean), per round, median.
+pairs = [r for r in rsem if r.get("what") == "pair_1thread"]
+ceil = [a["steps_per_s"] / (sum(p["steps_per_s"] for p in pairs if p["round"] == a["round"]) / 2)
+        for a in grid_runs(1) if any(p["round"] == a["round"] for p in pairs)]
+ceiling = 1 / statistics.median(ceil) if ceil else None
 n = len(grid_runs(1))
+def med(what, key="sweep_s"):
+    v = [r[key] for r in rsem if r.get("what") == what]
+    return statistics.median(v) if v else None
+s_port, s_avx2 = med("isa_portable"), med("isa_avx2")
+# Cost per env-step: sweep time / real env-steps (the critic changes what is learnt, hence
+# how many steps the runs take).
+critic_ratio = (statistics.median(r["sweep_s"] / r["env_steps"] for r in rsem if r.get("what") == "paper_critic")
+                / statistics.median(r["sweep_s"] / r["env_steps"] for r in grid_runs(2))) if med("paper_critic") else None
+pw = [r for r in rsem if r.get("what") == "peer_workload"]
+rw = statistics.median(r["steps_per_s"] for r in pw)
+sw = statistics.median(r["sweep_s"] for r in pw)
 spread = f"; per round {per_round[0]:.1%}–{per_round[-1]:.1%}" if n > 1 else ""
 occ_note = f"; lane occupancy {min(occ2):.1%}–{max(occ2):.1%}" if occ2 else ""
 rows = [(f"rsem, paper grid, 1 thread (train+test, Parquet written; median of {n}: {s1:.2f} s)", r1, "", ""),
         (f"rsem, paper grid, 2 threads (median of {n}: {s2:.2f} s)", r2, "", f"2-thread efficiency {r2 / (2 * r1):.1%}{spread}{occ_note}"),
+        (f"rsem, the JAX peer's workload (benches/peer-workload.yaml: 300 agents at β = 0), 2 threads (median of {n}: {sw:.2f} s)", rw, "", ""),
+        (f"rsem, paper grid, 2 threads, RSEM_ISA=portable (median of {n}: {s_port:.2f} s)", med("isa_portable", "steps_per_s"), "",
+         f"portable / AVX2 time {s_port / s_avx2:.2f}×" if s_avx2 else "no AVX2 on this CPU"),
+        *([(f"rsem, paper grid, 2 threads, RSEM_ISA=avx2 (median of {n}: {s_avx2:.2f} s)", med("isa_avx2", "steps_per_s"), "", "")] if s_avx2 else []),
+        (f"rsem, experiments/paper-critic.yaml (baseline: critic), 2 threads (median of {n}: {med('paper_critic'):.2f} s)", med("paper_critic", "steps_per_s"), "",
+         f"cost per env-step, critic / none (paper grid 2t): {critic_ratio:.2f}×"),
+        ("rsem, two independent paper-grid runs on 1 thread each, at once (per run)",
+         statistics.median(p["steps_per_s"] for p in pairs) if pairs else float("nan"), "",
+         f"hardware ceiling for 2-thread efficiency {ceiling:.1%}; rsem reaches {r2 / (2 * r1) / ceiling:.1%} of it" if ceiling else ""),
         ("rsem, training only, 1 thread, packs of 16", fp["train_steps_per_s"], "", f"lane occupancy {fp['train_lane_occupancy']:.0%}"),
         ("rsem, test runs only, 1 thread", fp["test_steps_per_s"], "", ""),
         ("rsem, raw SoA stepping, 1024 lanes, 1 thread", fp["raw_env_lane_steps_per_s"], "", "lane-steps/s")]
@@ -125,7 +194,10 @@ for p in peers:
     else:
         note = f"{p.get('agents', '')} agents, {p.get('train_episodes', '')}+{p.get('test_episodes', '')} episodes"
     if p["peer"] == "jax_vmap" and sps:
-        note += f"; rsem grid 2t / peer {r2 / sps:,.1f}×"
+        jax_s = p["train_s"] + p["test_s"]
+        note += (f"; env-steps/s, rsem grid 2t / peer {r2 / sps:,.1f}×; run time without compile"
+                 f" ({jax_s:.1f} s), peer / rsem same workload 2t {jax_s / sw:,.1f}×,"
+                 f" peer / rsem paper grid 2t {jax_s / s2:,.1f}×")
     lines.append((p["peer"], sps, ref / sps if sps else None, f"rsem {refname} / peer; {note}"))
 md = [f"# rsem vs peers — {date}", "",
       f"- CPU: {cpu} ({cores} cores), {rustc}; mode: {mode}; load average at the end: {' '.join(load)}",
@@ -136,6 +208,22 @@ md = [f"# rsem vs peers — {date}", "",
 md += [f"| {a} | {b / 1e6:.2f} M | {d} |" for a, b, _, d in rows]
 md += ["", "| peer | peer env-steps/s | rsem / peer | note |", "| --- | ---: | ---: | --- |"]
 md += [f"| {a} | {'' if b is None else f'{b / 1e6:.3f} M'} | {'' if c is None else f'{c:,.1f}×'} | {d} |" for a, b, c, d in lines]
+jax = next((p for p in peers if p["peer"] == "jax_vmap" and "skipped" not in p), None)
+goals = ["", "Throughput goals (issue 12), all from this run:", ""]
+if jax:
+    jax_s = jax["train_s"] + jax["test_s"]
+    jsps = jax.get("real_steps_per_s") or jax.get("steps_per_s")
+    goals.append(f"- rsem vs JAX jit+vmap ({jax['agents']} agents; goal ≥ 60×): run time without compile, peer {jax_s:.1f} s"
+                 f" / rsem paper grid 2 threads {s2:.2f} s = {jax_s / s2:.1f}×; / rsem on the peer's own workload {sw:.2f} s = {jax_s / sw:.1f}×;"
+                 f" real env-steps per second, rsem paper grid 2 threads / peer = {r2 / jsps:.1f}×")
+goals.append(f"- training lane occupancy, paper grid 2 threads (goal ≥ 95%): {min(occ2):.1%}–{max(occ2):.1%}" if occ2 else "- lane occupancy: not reported")
+if s_avx2:
+    goals.append(f"- portable / AVX2 time, paper grid 2 threads (goal ≤ 2.5×): {s_port / s_avx2:.2f}×")
+goals.append(f"- 2-thread efficiency, paper grid (goal ≥ 95%): {r2 / (2 * r1):.1%} (median; per round {per_round[0]:.1%}–{per_round[-1]:.1%})"
+             + (f"; this machine's ceiling (two independent 1-thread runs at once) {ceiling:.1%}" if ceiling else ""))
+if critic_ratio:
+    goals.append(f"- baseline: critic / none, cost per env-step, 2 threads (goal ≤ 1.6×): {critic_ratio:.2f}×")
+md += goals
 text = "\n".join(md) + "\n"
 print(text)
 stem = os.path.join(out_dir, f"{date}-{re.sub(r'[^A-Za-z0-9]+', '-', cpu).strip('-')}")
