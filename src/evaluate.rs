@@ -11,6 +11,7 @@ use crate::cartpole::Physics;
 use crate::em::choose_actions;
 use crate::env::{test_env_index, CartPole, Env};
 use crate::policy::{self, Layout};
+use crate::real::Real;
 use crate::risky_chain::{Chain, RiskyChain};
 use crate::rng::{stream, Purpose, Stream};
 use crate::simd::{isa_dispatch, Isa};
@@ -141,31 +142,73 @@ fn test_on<const L: usize, E: Env<f32, L>>(spec: &EnvTestSpec, model: &E::Model)
     assert!(!params.is_empty() && params.len() <= L && params.len() == seeds.len());
     let pick = |l: usize| l.min(params.len() - 1);
     let lanes: [Vec<f64>; L] = std::array::from_fn(|l| params[pick(l)].clone());
-    let packed = policy::pack::<f32, L>(&lanes);
+    let mut packed = policy::pack::<f32, L>(&lanes);
+    // Each agent's parameters as the lanes hold them, to load into any lane.
+    let agent_params: Vec<Vec<f32>> = params
+        .iter()
+        .map(|p| p.iter().map(|&v| <f32 as Real>::from_f64(v)).collect())
+        .collect();
     let lay = Layout::new(hidden);
     let mut pre = vec![[0.0f32; L]; hidden];
     let n = params.len();
+    let e_n = episodes as usize;
     let mut out = TestEpisodes {
-        lengths: vec![Vec::with_capacity(episodes as usize); n],
-        returns: vec![Vec::with_capacity(episodes as usize); n],
+        lengths: vec![vec![0; e_n]; n],
+        returns: vec![vec![0.0; e_n]; n],
         steps: 0,
     };
     if episodes == 0 {
         return out;
     }
-    // Lanes run on their own clocks: when a lane's episode ends it starts its agent's next
-    // episode at once instead of idling until the pack's longest episode ends (packs in
-    // lockstep kept only ~44% of lane-steps busy on the paper grid). Each episode still draws
-    // its reset state and then one uniform per step from its own stream (seed, test, e), so
-    // the lengths are those of the episode-by-episode loop, whatever shares the pack.
-    // Lanes beyond `n` (a partial pack) have nothing to run and stay dead.
+    // Lanes run on their own clocks and share out the pack's episodes: when a lane's
+    // episode ends it starts its agent's next one, or, once that agent has none left to
+    // hand out, the next episode of the agent with the most left (loading its parameters).
+    // So lanes stay busy until the pack's last episodes, whatever the agents' episode
+    // lengths (one lane per agent for all its episodes kept ~53% of lane-steps busy on the
+    // paper grid: a pack ran as long as its longest-lived agent). Episode e of agent j
+    // draws its reset state and then one uniform per step from its own stream (seed_j,
+    // test, e) and is written to its own slot, so the results are those of the
+    // episode-by-episode loop, whichever lane runs it and whatever shares the pack.
     let mut env = E::new(model);
     let mut rngs: [Stream; L] = std::array::from_fn(|l| stream(seeds[pick(l)], Purpose::Test, 0));
-    let mut next_ep = [1u32; L];
+    // Per lane: (agent, episode) running, if any; whose parameters it holds.
+    let mut job: [Option<(usize, u32)>; L] = [None; L];
+    let mut holds: [usize; L] = std::array::from_fn(pick);
+    let mut next_ep = vec![0u32; n];
     let mut ret = [0.0f64; L];
     let mut reward = [0.0f64; L];
-    for (l, rng) in rngs.iter_mut().enumerate().take(n) {
-        env.reset_lane(l, rng, seeds[l], test_env_index(model_index, 0));
+    macro_rules! start {
+        ($l:expr) => {{
+            let l: usize = $l;
+            let own = holds[l];
+            let j = if next_ep[own] < episodes {
+                Some(own)
+            } else {
+                // Most episodes left; the lowest index among equals (a fixed rule, though
+                // any choice gives the same results).
+                (0..n)
+                    .filter(|&j| next_ep[j] < episodes)
+                    .max_by_key(|&j| (episodes - next_ep[j], std::cmp::Reverse(j)))
+            };
+            job[l] = None;
+            if let Some(j) = j {
+                if holds[l] != j {
+                    for (p, &v) in packed.iter_mut().zip(&agent_params[j]) {
+                        p[l] = v;
+                    }
+                    holds[l] = j;
+                }
+                let e = next_ep[j];
+                next_ep[j] += 1;
+                rngs[l] = stream(seeds[j], Purpose::Test, e as u64);
+                env.reset_lane(l, &mut rngs[l], seeds[j], test_env_index(model_index, e));
+                ret[l] = 0.0;
+                job[l] = Some((j, e));
+            }
+        }};
+    }
+    for l in 0..L {
+        start!(l);
     }
     while env.any_alive() {
         let obs = env.obs();
@@ -173,25 +216,16 @@ fn test_on<const L: usize, E: Env<f32, L>>(spec: &EnvTestSpec, model: &E::Model)
         let right = choose_actions(&d, &mut rngs, greedy);
         let was_alive = *env.alive();
         out.steps += env.step(&right, max_steps, &mut reward) as u64;
-        for l in 0..n {
+        for l in 0..L {
             if !was_alive[l] {
                 continue;
             }
             ret[l] += reward[l];
             if !env.alive()[l] {
-                out.lengths[l].push(env.steps()[l]);
-                out.returns[l].push(ret[l]);
-                ret[l] = 0.0;
-                if next_ep[l] < episodes {
-                    rngs[l] = stream(seeds[l], Purpose::Test, next_ep[l] as u64);
-                    env.reset_lane(
-                        l,
-                        &mut rngs[l],
-                        seeds[l],
-                        test_env_index(model_index, next_ep[l]),
-                    );
-                    next_ep[l] += 1;
-                }
+                let (j, e) = job[l].expect("a live lane runs an episode");
+                out.lengths[j][e as usize] = env.steps()[l];
+                out.returns[j][e as usize] = ret[l];
+                start!(l);
             }
         }
     }
