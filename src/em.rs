@@ -267,11 +267,19 @@ fn critic_m_step<T: Real>(
         }
         let (a, t) = schedule_at_lr(cfg, lr, k, opt.steps_taken());
         opt.ascend_corrected(p, grad, a, bcs.at(t));
-        if p.iter().any(|v| !v[0].is_finite()) {
+        if !all_finite(p) {
             return true;
         }
     }
     false
+}
+
+/// Whether every value is finite, without a branch per value: an `any` that stops at the
+/// first non-finite value compiles to a scalar compare-and-branch loop, which cost ~5% of
+/// training time checking θ and ∇ after every M-step; this fold vectorises.
+#[inline(always)]
+fn all_finite<T: Real>(xs: &[[T; 1]]) -> bool {
+    xs.iter().fold(true, |ok, x| ok & x[0].is_finite())
 }
 
 /// The M-step direction's sign: sign(β), and +1 for REINFORCE (β = 0).
@@ -578,7 +586,7 @@ fn lane_m_step<T: Real>(
         }
         let (lr, t) = schedule_at(cfg, k, opt.steps_taken());
         opt.ascend_corrected(p, grad, lr, bcs.at(t));
-        if grad.iter().any(|g| !g[0].is_finite()) || p.iter().any(|v| !v[0].is_finite()) {
+        if !(all_finite(grad) && all_finite(p)) {
             return true;
         }
     }
@@ -1094,8 +1102,9 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                         *wt = (v * red) as f32;
                     }
                 }
-                let finite = w.iter().all(|v| v.is_finite())
-                    && (!use_critic || w_buf[..steps].iter().all(|v| v.is_finite()));
+                let finite = w.iter().fold(true, |ok, v| ok & v.is_finite())
+                    && (!use_critic
+                        || w_buf[..steps].iter().fold(true, |ok, v| ok & v.is_finite()));
                 fill[l] = 0;
                 let diverged = !finite
                     || critic_diverged
