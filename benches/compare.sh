@@ -58,6 +58,17 @@ print(json.dumps({"peer": "rsem", "what": what, "threads": threads, "round": rnd
                   "lane_occupancy": float(occ.group(1)) / 100 if occ else None}))
 PY
 }
+# timed_run WHAT THREADS [GRID]: one `rsem run` into a fresh dataset, recorded as WHAT for
+# the current $round (an RSEM_ISA given before the call reaches rsem).
+timed_run() {
+    local what="$1" threads="$2" out="$tmp/run-$1" t0 t1
+    shift 2
+    rm -rf "$out"
+    t0=$(date +%s.%N)
+    target/release/rsem run "$@" --out "$out" --threads "$threads" 2> "$out.err"
+    t1=$(date +%s.%N)
+    record_run "$out.err" "$threads" "$t0" "$t1" "$round" "$what"
+}
 # Per round: the grid on 1 thread, on 2 threads, and — the machine's own ceiling for
 # 2-thread efficiency — two independent 1-thread runs at once (no sharing at all between
 # them, so whatever they lose against a lone 1-thread run is the hardware's: shared caches,
@@ -65,11 +76,7 @@ PY
 for round in $(seq 1 "$ROUNDS"); do
     for threads in 1 2; do
         log "rsem run (paper grid) --threads $threads, round $round/$ROUNDS"
-        rm -rf "$tmp/paper"
-        t0=$(date +%s.%N)
-        target/release/rsem run --out "$tmp/paper" --threads "$threads" 2> "$tmp/run.err"
-        t1=$(date +%s.%N)
-        record_run "$tmp/run.err" "$threads" "$t0" "$t1" "$round" paper_grid
+        timed_run paper_grid "$threads"
     done
     log "two independent rsem runs (paper grid) --threads 1 at once, round $round/$ROUNDS"
     rm -rf "$tmp/pair-a" "$tmp/pair-b"
@@ -82,27 +89,15 @@ for round in $(seq 1 "$ROUNDS"); do
     record_run "$tmp/pair-a.err" 1 "$t0" "$t1" "$round" pair_1thread
     record_run "$tmp/pair-b.err" 1 "$t0" "$t1" "$round" pair_1thread
     log "rsem run benches/peer-workload.yaml (the JAX peer's 300 agents at beta = 0) --threads 2, round $round/$ROUNDS"
-    rm -rf "$tmp/peer-workload"
-    t0=$(date +%s.%N)
-    target/release/rsem run benches/peer-workload.yaml --out "$tmp/peer-workload" --threads 2 2> "$tmp/pw.err"
-    t1=$(date +%s.%N)
-    record_run "$tmp/pw.err" 2 "$t0" "$t1" "$round" peer_workload
+    timed_run peer_workload 2 benches/peer-workload.yaml
     # The instruction-set paths on the paper grid (same bits on each; the default above is
     # the best this CPU has), and baseline: critic against the paper grid's none.
     for isa in $ISAS; do
         log "rsem run (paper grid) --threads 2, RSEM_ISA=$isa, round $round/$ROUNDS"
-        rm -rf "$tmp/isa"
-        t0=$(date +%s.%N)
-        RSEM_ISA="$isa" target/release/rsem run --out "$tmp/isa" --threads 2 2> "$tmp/isa.err"
-        t1=$(date +%s.%N)
-        record_run "$tmp/isa.err" 2 "$t0" "$t1" "$round" "isa_$isa"
+        RSEM_ISA="$isa" timed_run "isa_$isa" 2
     done
     log "rsem run experiments/paper-critic.yaml --threads 2, round $round/$ROUNDS"
-    rm -rf "$tmp/critic"
-    t0=$(date +%s.%N)
-    target/release/rsem run experiments/paper-critic.yaml --out "$tmp/critic" --threads 2 2> "$tmp/critic.err"
-    t1=$(date +%s.%N)
-    record_run "$tmp/critic.err" 2 "$t0" "$t1" "$round" paper_critic
+    timed_run paper_critic 2 experiments/paper-critic.yaml
 done
 log "rsem fingerprint example (48 agents, 1 thread: per-agent train/test times)"
 target/release/examples/fingerprint 48 2> "$tmp/fp.err" > "$tmp/fp.out"
