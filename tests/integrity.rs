@@ -182,6 +182,23 @@ fn process_whose_dataset_id_was_replaced_fails_and_commits_nothing() {
     assert!(entry_ids(&d).iter().all(|i| *i == old));
 }
 
+/// `rm -rf` of a directory a live process writes into: the writer may create a file in a
+/// subdirectory between its listing and its removal (ENOTEMPTY), so, like a user, delete
+/// again until it is gone. Once a subdirectory is gone the writer cannot put files back.
+fn delete_while_written(d: &Path) {
+    for _ in 0..500 {
+        match std::fs::remove_dir_all(d) {
+            Ok(()) => return,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return,
+            Err(e) if e.kind() == std::io::ErrorKind::DirectoryNotEmpty => {
+                std::thread::sleep(Duration::from_millis(10))
+            }
+            Err(e) => panic!("cannot delete {}: {e}", d.display()),
+        }
+    }
+    panic!("{} still there after 500 deletions", d.display());
+}
+
 #[test]
 fn dataset_deleted_and_recreated_gets_no_rows_of_the_old_process() {
     let t = tempfile::tempdir().unwrap();
@@ -191,7 +208,7 @@ fn dataset_deleted_and_recreated_gets_no_rows_of_the_old_process() {
     let clean = t.path().join("clean");
     let mut a = spawn_slow(&slow, &d);
     wait_first_commit(&d, &mut a);
-    std::fs::remove_dir_all(&d).unwrap();
+    delete_while_written(&d);
     ok(&run_into(&tiny, &d, &[]));
     let (code, err) = finish(a);
     assert_eq!(code, Some(1), "{err}");
@@ -203,6 +220,29 @@ fn dataset_deleted_and_recreated_gets_no_rows_of_the_old_process() {
     assert_eq!(st.status.code(), Some(0), "{}", text(&st.stdout));
     let df = rsem(&["diff", &s(&d), &s(&clean)]);
     assert_eq!(df.status.code(), Some(0), "{}", text(&df.stdout));
+}
+
+#[test]
+fn dataset_deleted_under_a_live_process_stays_deleted() {
+    let slow_chain = "name: slow-chain\nconfig:\n  env: risky_chain\n  gamma: 1.0\n  \
+                      train_episodes: 20000\ngrid:\n  beta: [-0.1, 0.0, 0.1]\n  seeds: 40\n\
+                      test:\n  episodes: 200\n";
+    for (name, text) in [("slow.yaml", SLOW), ("slow-chain.yaml", slow_chain)] {
+        let t = tempfile::tempdir().unwrap();
+        let slow = grid_file(t.path(), name, text);
+        let d = t.path().join("d");
+        let mut a = spawn_slow(&slow, &d);
+        wait_first_commit(&d, &mut a);
+        delete_while_written(&d);
+        let (code, err) = finish(a);
+        assert_eq!(code, Some(1), "{name}: {err}");
+        assert!(err.contains(&s(&d)), "{name}: {err}");
+        assert!(
+            !d.exists(),
+            "{name}: the old process brought {} back",
+            s(&d)
+        );
+    }
 }
 
 #[test]

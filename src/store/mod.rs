@@ -785,8 +785,16 @@ impl Dataset {
             .chain(policy.map(|b| (POLICY, b)))
             .collect();
         if batches.len() > TABLES.len() {
+            // Not create_dir_all: a dataset deleted under a live process (between
+            // `check_identity` above and here) must not be brought back, empty but for
+            // this directory, by that process.
             let d = self.dir.join(POLICY);
-            fs::create_dir_all(&d).with_context(|| format!("cannot create {}", d.display()))?;
+            match fs::create_dir(&d) {
+                Err(e) if e.kind() != std::io::ErrorKind::AlreadyExists => {
+                    return Err(e).with_context(|| format!("cannot create {}", d.display()))
+                }
+                _ => {}
+            }
         }
         let mut files = BTreeMap::new();
         for (table, b) in &batches {
