@@ -42,6 +42,7 @@ use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
+use parquet::schema::types::ColumnPath;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs::{self, File};
@@ -709,12 +710,23 @@ impl Dataset {
             KeyValue::new("rsem.config".into(), self.grid_json.clone()),
         ];
         kv.extend(extra);
-        WriterProperties::builder()
+        let b = WriterProperties::builder()
             .set_compression(Compression::ZSTD(
                 ZstdLevel::try_new(3).expect("valid level"),
             ))
-            .set_key_value_metadata(Some(kv))
-            .build()
+            .set_key_value_metadata(Some(kv));
+        if table == "test_returns" || table == "train_curves" {
+            // Their other columns are constant per run (axes, model) or an episode index:
+            // zstd shrinks those as much as a dictionary does, and the dictionary's hash
+            // per value was most of the writer's CPU, which the trainers pay for when
+            // every core trains.
+            b.set_dictionary_enabled(false)
+                .set_column_dictionary_enabled(ColumnPath::from("return"), true)
+                .set_column_dictionary_enabled(ColumnPath::from("length"), true)
+                .build()
+        } else {
+            b.build()
+        }
     }
 
     /// Write one part file; returns its size and checksum, hashed as it is written.
