@@ -462,15 +462,20 @@ pub trait LaneSource {
     fn ready(&mut self) -> bool {
         false
     }
-    /// Asked after a step where only `live` of the `lanes` slots hold an agent (2·live ≤
-    /// lanes): hand every agent over? If so, each goes to [`Self::handed`] at the end of its
-    /// current episode (or to [`Self::done`] if that was its last) and no lane loads again.
-    fn hand_over(&mut self, _live: usize, _lanes: usize) -> bool {
-        false
+    /// Asked after every step while `live` (> 0) of the `lanes` (> 1) slots hold an agent
+    /// and no hand-over is under way: how many agents to hand over (0: none; ≥ live: all).
+    /// If some, the first that many lanes to end an episode leave, each to
+    /// [`Self::handed`] (or to [`Self::done`] if that episode was its last), then
+    /// [`Self::handover_ended`] is called; from the first hand-over on, the pack loads no
+    /// agent again.
+    fn hand_over(&mut self, _live: usize, _lanes: usize) -> usize {
+        0
     }
     fn handed(&mut self, _m: Migrant) {
         unreachable!("hand_over said no")
     }
+    /// The agents [`Self::hand_over`] asked for have all left.
+    fn handover_ended(&mut self) {}
     /// An agent finished training (or diverged).
     fn done(&mut self, id: usize, outcome: TrainOutcome);
 }
@@ -1009,8 +1014,10 @@ fn train_env<const L: usize, E: Env<f32, L>>(
     for l in 0..L {
         load!(l);
     }
-    // Set once the source takes this pack's agents: each leaves at its next episode end.
-    let mut handing = false;
+    // Lanes still to leave for the source's hand-over: each at its next episode end. Once
+    // a hand-over is asked for the pack loads no agent again (`closed`).
+    let mut to_hand = 0usize;
+    let mut closed = false;
 
     while env.any_alive() {
         let obs = env.obs();
@@ -1126,7 +1133,12 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                     let la = lanes[l].take().expect("lane has an agent");
                     let id = la.id;
                     src.done(id, la.outcome(diverged));
-                    if !handing {
+                    if to_hand > 0 {
+                        to_hand -= 1;
+                        if to_hand == 0 {
+                            src.handover_ended();
+                        }
+                    } else if !closed {
                         load!(l);
                     }
                     continue;
@@ -1135,7 +1147,7 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                     pp[l] = v[0];
                 }
             }
-            if handing {
+            if to_hand > 0 {
                 // Between two episodes: the agent leaves with its iteration buffer.
                 let la = lanes[l].take().expect("lane has an agent");
                 let (at, n) = (l * cap, fill[l]);
@@ -1147,6 +1159,10 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                     d: d_buf[at..at + n].to_vec(),
                     rew: rew_buf[at..at + n].to_vec(),
                 });
+                to_hand -= 1;
+                if to_hand == 0 {
+                    src.handover_ended();
+                }
                 continue;
             }
             rngs[l] = stream(la.agent.seed, Purpose::Train, la.episode as u64);
@@ -1157,17 +1173,22 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                 train_env_index(la.episode as u64),
             );
         }
-        if !handing {
-            let live = lanes.iter().filter(|a| a.is_some()).count();
-            if live < L && src.ready() {
-                for l in 0..L {
-                    if lanes[l].is_none() {
-                        load!(l);
+        if to_hand == 0 {
+            if !closed {
+                let live = lanes.iter().filter(|a| a.is_some()).count();
+                if live < L && src.ready() {
+                    for l in 0..L {
+                        if lanes[l].is_none() {
+                            load!(l);
+                        }
                     }
                 }
             }
             let live = lanes.iter().filter(|a| a.is_some()).count();
-            handing = L > 1 && live > 0 && 2 * live <= L && src.hand_over(live, L);
+            if L > 1 && live > 0 {
+                to_hand = src.hand_over(live, L).min(live);
+                closed |= to_hand > 0;
+            }
         }
     }
     counts

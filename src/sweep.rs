@@ -12,7 +12,10 @@
 //! loads the pool's next agent as soon as its agent finished (the EM iterations of
 //! eqs. (7)–(9) run on each lane's own clock), and in a group's tail, when a pack is at most
 //! half full, it hands its agents over at their episode boundaries to narrower packs or to
-//! other threads' free lanes (so lanes stay occupied to the end). Every ≤ 16 trained agents
+//! other threads' free lanes (so lanes stay occupied to the end), and a thread left with
+//! nothing to train takes half of a busy pack's agents (so threads finish together). The
+//! writer cuts its last parts smaller as the end nears ([`commit_now`]), so little is left
+//! to encode once training is done. Every ≤ 16 trained agents
 //! of a task are tested with [`test_env`] and their records stream through a bounded
 //! channel to a writer thread, which encodes and commits them to the [`Dataset`] in batches
 //! at a lower CPU priority than the trainers (so memory stays flat, commits stay frequent,
@@ -154,6 +157,15 @@ pub struct AgentPool {
     /// Fresh agents not taken yet, and migrants waiting: polled lock-free by idle lanes.
     fresh_left: AtomicUsize,
     waiting: AtomicUsize,
+    /// Threads training a pack of this pool now.
+    busy: AtomicUsize,
+    /// Threads with nothing to train asking for a share of a busy pack's agents, not yet
+    /// taken up by a pack ([`AgentPool::wait_for_migrants`]).
+    requests: AtomicUsize,
+    /// Hand-overs under way (agents asked for that have not all left their pack yet).
+    handovers: AtomicUsize,
+    /// Shares granted to idle threads so far.
+    shares: AtomicU64,
 }
 
 struct PoolState {
@@ -172,6 +184,10 @@ impl AgentPool {
             }),
             fresh_left: AtomicUsize::new(n),
             waiting: AtomicUsize::new(0),
+            busy: AtomicUsize::new(0),
+            requests: AtomicUsize::new(0),
+            handovers: AtomicUsize::new(0),
+            shares: AtomicU64::new(0),
         }
     }
 
@@ -222,6 +238,32 @@ impl AgentPool {
         self.waiting.load(Ordering::Acquire) > 0
             || (!stop.load(Ordering::Relaxed) && self.fresh_left.load(Ordering::Acquire) > 0)
     }
+
+    /// Called by a thread that found the pool empty while other threads may still train
+    /// its agents: ask for a share of a busy pack's agents and wait until a hand-over has
+    /// put migrants in the pool (true) or no thread trains this pool any more (true only if
+    /// migrants are left). Without this, the last thread to finish trains alone while
+    /// the others idle (≈ 0.1 s of a 1.5 s paper-grid run on 2 threads).
+    fn wait_for_migrants(&self) -> bool {
+        self.requests.fetch_add(1, Ordering::SeqCst);
+        let got = loop {
+            // `busy` before `waiting`: a pack gives its migrants before its thread stops
+            // being busy, so seeing no thread busy means seeing every migrant given.
+            if self.busy.load(Ordering::SeqCst) == 0 {
+                break self.waiting.load(Ordering::SeqCst) > 0;
+            }
+            if self.waiting.load(Ordering::SeqCst) > 0 && self.handovers.load(Ordering::SeqCst) == 0
+            {
+                break true;
+            }
+            std::thread::sleep(Duration::from_micros(50));
+        };
+        // Withdraw the request if no pack took it up.
+        let _ = self
+            .requests
+            .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |r| r.checked_sub(1));
+        got
+    }
 }
 
 /// One thread's share of a pool: it runs packs on the pool until the pool is empty, each
@@ -234,9 +276,15 @@ impl AgentPool {
 /// the thread starts a pack as narrow as what is left (or, if other threads' free lanes
 /// took it all, stops and tests what it trained). So the last agents of a group end up
 /// packed together, on narrow packs, instead of each idling most of its pack's lanes.
+///
+/// Sharing: a thread that finds the pool empty tests what it trained, then, if `may_wait`
+/// (no other task is left to start), asks for a share and waits: the next step of a busy
+/// pack of this pool with ≥ 2 agents hands half of them over, and the thread trains them
+/// in its own pack. So the last thread does not train alone while the others idle.
 pub fn drain_pool(
     pool: &AgentPool,
     stop: &AtomicBool,
+    may_wait: &dyn Fn() -> bool,
     emit: &mut dyn FnMut(Vec<RunRecord>),
 ) -> (LaneSteps, usize) {
     let mut steps = LaneSteps::default();
@@ -256,9 +304,16 @@ pub fn drain_pool(
             }
         }
         if first.is_empty() {
+            // Test what this thread trained first; then, if nothing else is left for
+            // this thread to do, take a share of the packs still training.
+            tester.flush();
+            if may_wait() && pool.wait_for_migrants() {
+                continue;
+            }
             break;
         }
         packs += 1;
+        pool.busy.fetch_add(1, Ordering::SeqCst);
         first.reverse();
         let w = queue_width(first.len());
         let cfg = &pool.specs[0].config;
@@ -267,6 +322,7 @@ pub fn drain_pool(
             stop,
             first,
             tester: &mut tester,
+            width: w,
         };
         steps.add(match w {
             16 => train_lanes::<16>(cfg, &mut src),
@@ -275,6 +331,7 @@ pub fn drain_pool(
             2 => train_lanes::<2>(cfg, &mut src),
             _ => train_lanes::<1>(cfg, &mut src),
         });
+        pool.busy.fetch_sub(1, Ordering::SeqCst);
     }
     tester.flush();
     (steps, packs)
@@ -287,6 +344,9 @@ struct PackSource<'a, 'b> {
     /// Taken at the start (last to load first).
     first: Vec<Job>,
     tester: &'a mut Tester<'b>,
+    /// The lanes the pack counts as its own when it compacts: all of them, or after it
+    /// shared agents with an idle thread, the agents it kept.
+    width: usize,
 }
 
 impl LaneSource for PackSource<'_, '_> {
@@ -298,12 +358,38 @@ impl LaneSource for PackSource<'_, '_> {
         self.pool.ready(self.stop)
     }
 
-    fn hand_over(&mut self, live: usize, lanes: usize) -> bool {
-        lanes > 1 && 2 * live <= lanes && self.pool.fresh_left.load(Ordering::Acquire) == 0
+    fn hand_over(&mut self, live: usize, lanes: usize) -> usize {
+        let pool = self.pool;
+        if pool.fresh_left.load(Ordering::Acquire) != 0 {
+            return 0;
+        }
+        // Compact: a pack at most half full gives every agent back, to be packed narrower.
+        let n = if 2 * live <= self.width.min(lanes) {
+            live
+        } else if live >= 2
+            && pool
+                .requests
+                .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |r| r.checked_sub(1))
+                .is_ok()
+        {
+            // Share: a thread with nothing to train takes half of this pack's agents; the
+            // pack compacts later relative to the half it keeps.
+            self.width = live - live / 2;
+            pool.shares.fetch_add(1, Ordering::Relaxed);
+            live / 2
+        } else {
+            return 0;
+        };
+        pool.handovers.fetch_add(1, Ordering::SeqCst);
+        n
     }
 
     fn handed(&mut self, m: Migrant) {
         self.pool.give(m);
+    }
+
+    fn handover_ended(&mut self) {
+        self.pool.handovers.fetch_sub(1, Ordering::SeqCst);
     }
 
     fn done(&mut self, id: usize, o: TrainOutcome) {
@@ -351,16 +437,29 @@ impl Tester<'_> {
     }
 }
 
+/// What [`train_and_test`] did, beside its records.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Trained {
+    /// Training lane-steps, summed over all packs.
+    pub steps: LaneSteps,
+    /// Agent pools (pack keys).
+    pub pools: usize,
+    /// The widest first pack's lanes.
+    pub lanes: usize,
+    /// Times a pack gave half its agents to a thread that had nothing left to train.
+    pub shares: u64,
+}
+
 /// Train and test `runs` on the current rayon pool: one [`AgentPool`] per pack key, drained
 /// by as many rayon tasks as it has lanes' worth of agents, up to `threads`. `emit` gets
-/// every record (from any thread). Returns the training lane-steps, the pools and the
-/// widest first pack. `stop` stops loading fresh agents; agents in flight finish.
+/// every record (from any thread). `stop` stops loading fresh agents; agents in flight
+/// finish.
 pub fn train_and_test(
     runs: Vec<RunSpec>,
     threads: usize,
     stop: &AtomicBool,
     emit: &(dyn Fn(Vec<RunRecord>) + Sync),
-) -> (LaneSteps, usize, usize) {
+) -> Trained {
     let pools: Vec<AgentPool> = group_runs(runs).into_iter().map(AgentPool::new).collect();
     let lanes = pools
         .iter()
@@ -373,16 +472,25 @@ pub fn train_and_test(
         .collect();
     let alive = AtomicU64::new(0);
     let computed = AtomicU64::new(0);
+    // A thread waits for a share of another's agents only once every task has started:
+    // before that, an unstarted task is better work.
+    let unstarted = AtomicUsize::new(tasks.len());
+    let may_wait = || unstarted.load(Ordering::SeqCst) == 0;
     tasks.into_par_iter().for_each(|pool| {
-        let (s, _) = drain_pool(pool, stop, &mut |recs| emit(recs));
+        unstarted.fetch_sub(1, Ordering::SeqCst);
+        let (s, _) = drain_pool(pool, stop, &may_wait, &mut |recs| emit(recs));
         alive.fetch_add(s.alive, Ordering::Relaxed);
         computed.fetch_add(s.computed, Ordering::Relaxed);
     });
-    let steps = LaneSteps {
-        alive: alive.into_inner(),
-        computed: computed.into_inner(),
-    };
-    (steps, pools.len(), lanes)
+    Trained {
+        steps: LaneSteps {
+            alive: alive.into_inner(),
+            computed: computed.into_inner(),
+        },
+        pools: pools.len(),
+        lanes,
+        shares: pools.iter().map(|p| p.shares.load(Ordering::Relaxed)).sum(),
+    }
 }
 
 /// Test the trained agents among `outs` (≤ L of them) on L lanes, and make their records.
@@ -542,9 +650,28 @@ struct Written {
     rest: Vec<RunRecord>,
 }
 
+/// Whether the writer commits the `held` runs it holds now, with `to_come` runs still to
+/// arrive: every `commit_runs` runs, or once `since` reaches `commit_every`, or — near the
+/// end — as soon as it holds half of what is still to come (at least a pack's worth). The
+/// last part, encoded after the trainers are done while every core but one waits, is then
+/// a few packs' runs instead of up to `commit_runs` (on the paper grid: 44 runs and up to
+/// 0.2 s of a 1.7 s run); the parts before it shrink geometrically, a few more parts.
+pub fn commit_now(
+    held: usize,
+    to_come: u64,
+    since: Duration,
+    commit_runs: usize,
+    commit_every: Duration,
+) -> bool {
+    held >= commit_runs
+        || since >= commit_every
+        || (held >= LANES.min(commit_runs) && held as u64 >= to_come / 2)
+}
+
 /// The writer thread's loop: receive record chunks until every trainer is done, committing
-/// every `commit_runs` runs or `commit_every`. On a commit error it raises `cancel` (the
-/// trainers stop loading agents) and returns the error; what was committed stays valid.
+/// when [`commit_now`] says so (`expected`: the runs this invocation trains). On a commit
+/// error it raises `cancel` (the trainers stop loading agents) and returns the error; what
+/// was committed stays valid.
 fn write_records(
     rx: mpsc::Receiver<Vec<RunRecord>>,
     ds: &Dataset,
@@ -552,6 +679,7 @@ fn write_records(
     shard: &str,
     cancel: &AtomicBool,
     rep: &mut Reporter,
+    expected: u64,
 ) -> Result<Written> {
     let mut w = Written {
         committed: 0,
@@ -560,7 +688,9 @@ fn write_records(
         rest: Vec::new(),
     };
     let mut last_commit = Instant::now();
+    let mut received = 0u64;
     for recs in rx.iter() {
+        received += recs.len() as u64;
         let steps: u64 = recs
             .iter()
             .map(|r| r.train_env_steps + r.test_env_steps)
@@ -569,7 +699,13 @@ fn write_records(
         w.diverged += recs.iter().filter(|r| r.status == Status::Diverged).count() as u64;
         rep.advance(recs.len() as u64, steps);
         w.rest.extend(recs);
-        if w.rest.len() >= opts.commit_runs || last_commit.elapsed() >= opts.commit_every {
+        if commit_now(
+            w.rest.len(),
+            expected.saturating_sub(received),
+            last_commit.elapsed(),
+            opts.commit_runs,
+            opts.commit_every,
+        ) {
             // A chunk may hold more runs than a commit: ≤ commit_runs per part.
             for part in w.rest.chunks(opts.commit_runs) {
                 match ds.commit(part, shard) {
@@ -643,7 +779,7 @@ pub fn run_sweep(
     let backlog = (4 * opts.commit_runs / LANES).max(2 * threads);
     let (tx, rx) = mpsc::sync_channel::<Vec<RunRecord>>(backlog);
     let stop = cancel.clone();
-    let (written, (lane_steps, pools, lanes)) = std::thread::scope(|s| {
+    let (written, trained) = std::thread::scope(|s| {
         // The writer: Parquet encoding and commits on their own thread, at a lower CPU
         // priority than the training threads, so that on a machine with `threads` cores it
         // runs in the time the trainers leave (a queue's tail), not in theirs; the backlog
@@ -652,7 +788,7 @@ pub fn run_sweep(
             .name("rsem-writer".into())
             .spawn_scoped(s, || {
                 lower_priority();
-                write_records(rx, &ds, opts, &shard_label, &cancel, &mut rep)
+                write_records(rx, &ds, opts, &shard_label, &cancel, &mut rep, pending)
             })
             .expect("cannot start the writer thread");
         // The writer only hangs up on a write error; then there is nothing to do.
@@ -665,9 +801,9 @@ pub fn run_sweep(
     });
     rep.finish();
     let w = written?;
-    summary.lane_steps = lane_steps;
-    summary.queues = pools;
-    summary.lanes = lanes;
+    summary.lane_steps = trained.steps;
+    summary.queues = trained.pools;
+    summary.lanes = trained.lanes;
     summary.env_steps = w.env_steps;
     summary.diverged = w.diverged;
     // The last part and runs.parquet are written here, at normal priority: nothing trains now.

@@ -324,14 +324,36 @@ struct HandOver {
     outs: Vec<Option<TrainOutcome>>,
     /// (episode, episodes_per_iter) of every hand-over, to see what was exercised.
     left_at: Vec<usize>,
+    /// Also ask a full pack for half its agents on every `share_every`-th question (0:
+    /// never), as the sweep does for an idle thread.
+    share_every: usize,
+    asked: usize,
+    /// Hand-overs asked for, and ended (the trainer must end every one it starts).
+    started: usize,
+    ended: usize,
+    /// Hand-overs of part of a pack's agents.
+    shared: usize,
 }
 
 impl LaneSource for HandOver {
     fn next(&mut self) -> Option<Job> {
         self.jobs.pop()
     }
-    fn hand_over(&mut self, _live: usize, _lanes: usize) -> bool {
-        true
+    fn hand_over(&mut self, live: usize, lanes: usize) -> usize {
+        self.asked += 1;
+        let n = if 2 * live <= lanes {
+            live
+        } else if self.share_every > 0 && self.asked.is_multiple_of(self.share_every) {
+            live / 2
+        } else {
+            0
+        };
+        self.started += (n > 0) as usize;
+        self.shared += (n > 0 && n < live) as usize;
+        n
+    }
+    fn handover_ended(&mut self) {
+        self.ended += 1;
     }
     fn handed(&mut self, m: Migrant) {
         self.left_at.push(m.episode());
@@ -372,52 +394,67 @@ fn handed_over_agents_equal_training_alone() {
             .iter()
             .map(|a| train_pack::<1>(&cfg, std::slice::from_ref(a)).remove(0))
             .collect();
-        let mut src = HandOver {
-            jobs: queue
-                .iter()
-                .enumerate()
-                .rev()
-                .map(|(i, &a)| Job::Fresh(i, a))
-                .collect(),
-            migrants: Vec::new(),
-            outs: vec![None; queue.len()],
-            left_at: Vec::new(),
-        };
-        // Packs of 8, 4, 2 lanes in turn, each resuming what the previous one handed over
-        // (a pack of 1 never hands over, so the widths stay ≥ 2 until the last rounds).
-        let mut round = 0;
-        loop {
-            let steps = match round % 3 {
-                0 => train_lanes::<8>(&cfg, &mut src),
-                1 => train_lanes::<4>(&cfg, &mut src),
-                _ => train_lanes::<2>(&cfg, &mut src),
+        for share_every in [0, 7] {
+            let mut src = HandOver {
+                jobs: queue
+                    .iter()
+                    .enumerate()
+                    .rev()
+                    .map(|(i, &a)| Job::Fresh(i, a))
+                    .collect(),
+                migrants: Vec::new(),
+                outs: vec![None; queue.len()],
+                left_at: Vec::new(),
+                share_every,
+                asked: 0,
+                started: 0,
+                ended: 0,
+                shared: 0,
             };
-            assert!(steps.alive <= steps.computed);
-            round += 1;
-            if src.migrants.is_empty() {
-                break;
+            // Packs of 8, 4, 2 lanes in turn, each resuming what the previous one handed over
+            // (a pack of 1 never hands over, so the widths stay ≥ 2 until the last rounds).
+            let mut round = 0;
+            loop {
+                let steps = match round % 3 {
+                    0 => train_lanes::<8>(&cfg, &mut src),
+                    1 => train_lanes::<4>(&cfg, &mut src),
+                    _ => train_lanes::<2>(&cfg, &mut src),
+                };
+                assert!(steps.alive <= steps.computed);
+                round += 1;
+                if src.migrants.is_empty() && src.jobs.is_empty() {
+                    break;
+                }
+                // A pack that shared part of its agents loads no more: fresh agents it
+                // did not reach stay in the queue, under the migrants.
+                let migrants: Vec<Job> = src
+                    .migrants
+                    .drain(..)
+                    .rev()
+                    .map(|m| Job::Resume(Box::new(m)))
+                    .collect();
+                src.jobs.extend(migrants);
+                assert!(round < 10_000, "hand-overs do not end");
             }
-            src.jobs = src
-                .migrants
-                .drain(..)
-                .rev()
-                .map(|m| Job::Resume(Box::new(m)))
-                .collect();
-            assert!(round < 10_000, "hand-overs do not end");
-        }
-        assert!(round > 3, "too few hand-overs to test anything");
-        if cfg.episodes_per_iter > 1 {
-            let n = cfg.episodes_per_iter as usize;
-            assert!(
-                src.left_at.iter().any(|e| e % n != 0),
-                "no agent left mid-iteration (with a part-filled buffer)"
-            );
-        }
-        for (i, (o, a)) in src.outs.iter().zip(&alone).enumerate() {
-            let o = o.as_ref().expect("every agent finishes");
-            assert_eq!(bits(o), bits(a), "agent {i}, cfg {cfg:?}");
-            let rb = |o: &TrainOutcome| o.returns.iter().map(|r| r.to_bits()).collect::<Vec<_>>();
-            assert_eq!(rb(o), rb(a), "returns of agent {i}");
+            assert!(round > 3, "too few hand-overs to test anything");
+            if cfg.episodes_per_iter > 1 {
+                let n = cfg.episodes_per_iter as usize;
+                assert!(
+                    src.left_at.iter().any(|e| e % n != 0),
+                    "no agent left mid-iteration (with a part-filled buffer)"
+                );
+            }
+            for (i, (o, a)) in src.outs.iter().zip(&alone).enumerate() {
+                let o = o.as_ref().expect("every agent finishes");
+                assert_eq!(bits(o), bits(a), "agent {i}, cfg {cfg:?}");
+                let rb =
+                    |o: &TrainOutcome| o.returns.iter().map(|r| r.to_bits()).collect::<Vec<_>>();
+                assert_eq!(rb(o), rb(a), "returns of agent {i}");
+            }
+            assert_eq!(src.started, src.ended, "every hand-over ends");
+            if share_every > 0 {
+                assert!(src.shared > 3, "too few partial hand-overs: {}", src.shared);
+            }
         }
     }
 }
