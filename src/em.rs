@@ -1018,6 +1018,15 @@ fn train_env<const L: usize, E: Env<f32, L>>(
     // a hand-over is asked for the pack loads no agent again (`closed`).
     let mut to_hand = 0usize;
     let mut closed = false;
+    // A lane left for the hand-over (handed, or done with its last episode).
+    macro_rules! left {
+        () => {{
+            to_hand -= 1;
+            if to_hand == 0 {
+                src.handover_ended();
+            }
+        }};
+    }
 
     while env.any_alive() {
         let obs = env.obs();
@@ -1134,10 +1143,7 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                     let id = la.id;
                     src.done(id, la.outcome(diverged));
                     if to_hand > 0 {
-                        to_hand -= 1;
-                        if to_hand == 0 {
-                            src.handover_ended();
-                        }
+                        left!();
                     } else if !closed {
                         load!(l);
                     }
@@ -1159,10 +1165,7 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                     d: d_buf[at..at + n].to_vec(),
                     rew: rew_buf[at..at + n].to_vec(),
                 });
-                to_hand -= 1;
-                if to_hand == 0 {
-                    src.handover_ended();
-                }
+                left!();
                 continue;
             }
             rngs[l] = stream(la.agent.seed, Purpose::Train, la.episode as u64);
