@@ -17,7 +17,7 @@ use crate::risky_chain::Chain;
 use crate::solve::{policy_string, solve, switch_points};
 use crate::store::exact::{write_exact, Solved};
 use crate::store::{read_grid_yaml, read_manifest, verify_parts, Completeness, Refused};
-use crate::sweep::{run_sweep, Progress, SweepOptions};
+use crate::sweep::{parse_commit_runs, run_sweep, Progress, SweepOptions};
 use clap::{Parser, Subcommand};
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
@@ -229,6 +229,11 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
                 .transpose()?;
             let out = out.unwrap_or_else(|| PathBuf::from("out").join(&grid.name));
             let mut opts = SweepOptions::new(out.clone());
+            // Unset or empty: the default.
+            if let Some(v) = std::env::var_os("RSEM_COMMIT_RUNS").filter(|v| !v.is_empty()) {
+                opts.commit_runs = parse_commit_runs(&v.to_string_lossy())
+                    .map_err(|e| bad_input(format!("{e:#}")))?;
+            }
             if let Some(t) = threads {
                 opts.threads = t;
             }

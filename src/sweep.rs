@@ -72,14 +72,9 @@ pub struct SweepOptions {
 }
 
 impl SweepOptions {
-    /// Defaults; `RSEM_COMMIT_RUNS` overrides how many runs a commit batches (tests use
-    /// small values to exercise interruption between many commits).
+    /// Defaults (the CLI applies `RSEM_COMMIT_RUNS`, [`parse_commit_runs`]).
     pub fn new(out: PathBuf) -> Self {
-        let commit_runs = std::env::var("RSEM_COMMIT_RUNS")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .filter(|&n: &usize| n > 0)
-            .unwrap_or(256);
+        let commit_runs = 256;
         SweepOptions {
             out,
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -648,6 +643,21 @@ struct Written {
     env_steps: u64,
     diverged: u64,
     rest: Vec<RunRecord>,
+}
+
+/// The most runs one commit may batch (`RSEM_COMMIT_RUNS`): beyond it a part's records
+/// and the writer's backlog (4·commit_runs runs in flight) stop being small.
+pub const MAX_COMMIT_RUNS: usize = 100_000;
+
+/// `RSEM_COMMIT_RUNS`, how many runs a commit batches (tests use small values to exercise
+/// interruption between many commits): a whole number from 1 to [`MAX_COMMIT_RUNS`].
+pub fn parse_commit_runs(v: &str) -> Result<usize> {
+    match v.trim().parse::<usize>() {
+        Ok(n) if (1..=MAX_COMMIT_RUNS).contains(&n) => Ok(n),
+        _ => anyhow::bail!(
+            "RSEM_COMMIT_RUNS={v:?}: expected a whole number of runs from 1 to {MAX_COMMIT_RUNS}"
+        ),
+    }
 }
 
 /// Whether the writer commits the `held` runs it holds now, with `to_come` runs still to

@@ -568,3 +568,65 @@ fn bad_variants_and_conventions_exit_2_with_their_location() {
         &["both a grid axis and a variant key"],
     );
 }
+
+/// `RSEM_COMMIT_RUNS` (runs per commit) is read once, at the edge: 0, negative, NaN, huge,
+/// two numbers, a float, text and non-UTF-8 exit 2 naming the variable and the value, and
+/// nothing is written (a huge value used to abort allocating the writer's backlog).
+#[test]
+fn commit_runs_variable_is_validated() {
+    use std::os::unix::ffi::OsStrExt;
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "ok.yaml", OK);
+    let out_dir = t.path().join("never");
+    let bad: Vec<std::ffi::OsString> = [
+        "0",
+        "-1",
+        "NaN",
+        "abc",
+        "1e9",
+        "2.5",
+        "1 2",
+        "100001",
+        "99999999999",
+        "18446744073709551616",
+    ]
+    .iter()
+    .map(|v| v.into())
+    .chain([std::ffi::OsStr::from_bytes(b"\xff7").to_os_string()])
+    .collect();
+    for v in bad {
+        let out = std::process::Command::new(bin())
+            .args([
+                "run",
+                &g,
+                "--out",
+                &out_dir.display().to_string(),
+                "--quiet",
+            ])
+            .env("RSEM_COMMIT_RUNS", &v)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{v:?}: {err}");
+        assert!(err.contains("RSEM_COMMIT_RUNS="), "{v:?}: {err}");
+        assert!(
+            err.contains(&format!("{:?}", v.to_string_lossy())),
+            "{v:?}: {err}"
+        );
+        assert!(!out_dir.exists(), "{v:?}: nothing written");
+    }
+    for v in ["", "1", " 7 ", "100000"] {
+        let d = t.path().join(format!("ok-{}", v.trim()));
+        let out = std::process::Command::new(bin())
+            .args(["run", &g, "--out", &d.display().to_string(), "--quiet"])
+            .env("RSEM_COMMIT_RUNS", v)
+            .output()
+            .unwrap();
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{v:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
