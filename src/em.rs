@@ -43,9 +43,8 @@ use crate::optim::{step_size, AdamParams, BiasCorrections, Optimizer, ScheduleUn
 use crate::policy::{self, Layout};
 use crate::real::Real;
 use crate::risky_chain::RiskyChain;
-use crate::rng::{stream, Purpose, Stream};
+use crate::rng::{stream, LaneStreams, Purpose};
 use crate::simd::{isa_dispatch, Isa};
-use rand_core::Rng;
 
 /// Agents per SIMD pack (f32 lanes: one AVX-512 register, two AVX2 registers).
 pub const LANES: usize = 16;
@@ -139,29 +138,7 @@ pub fn step_weights_into(
     w: &mut Vec<f64>,
 ) {
     w.clear();
-    let shift = norm_exp as f64 * std::f64::consts::LN_2;
-    // × 2^{−j} as (2^{−1000})^n · 2^{−j'} with j = 1000·n + j', 0 < j' ≤ 1000 where j > 1000:
-    // factors that are normal f64s, so the product is exact unless it is subnormal.
-    let (mut j, mut n_big) = (norm_exp, 0u32);
-    while j > 1000 {
-        n_big += 1;
-        j -= 1000;
-    }
-    let (big, last) = (2f64.powi(-1000), 2f64.powi(-j));
-    let weight = |x: f64| {
-        let e = x.exp();
-        if norm_exp == 0 {
-            e
-        } else if e.is_finite() {
-            let mut v = e;
-            for _ in 0..n_big {
-                v *= big;
-            }
-            v * last
-        } else {
-            (x - shift).exp()
-        }
-    };
+    let raw = RawWeight::new(beta, norm_exp);
     let mut at = 0;
     for &n in lens {
         let ep = &rtg[at..at + n as usize];
@@ -171,11 +148,70 @@ pub fn step_weights_into(
                 Weighting::RewardToGo => ep[t],
                 Weighting::Trajectory => ep[0],
             };
-            w.push(if beta == 0.0 { r } else { weight(beta * r) });
+            w.push(raw.of(r));
         }
     }
-    // `Critic`: the weights returned are the critic's targets y_t; the trainer subtracts
-    // V_φ(s_t) itself (it needs the states, which this function does not see).
+    apply_baseline(w, baseline);
+}
+
+/// One run's E-step weight of a return R before any baseline: e^{βR}·2^{−j} for β ≠ 0 (j =
+/// `norm_exp`, see [`step_weights`]), R itself for β = 0. A pure function of (β, j, R), so
+/// a table of it by R's value holds the same bits ([`UnitRewardWeights`]).
+#[derive(Clone, Copy, Debug)]
+pub struct RawWeight {
+    beta: f64,
+    norm_exp: i32,
+    shift: f64,
+    n_big: u32,
+    big: f64,
+    last: f64,
+}
+
+impl RawWeight {
+    pub fn new(beta: f64, norm_exp: i32) -> Self {
+        // × 2^{−j} as (2^{−1000})^n · 2^{−j'} with j = 1000·n + j', 0 < j' ≤ 1000 where
+        // j > 1000: factors that are normal f64s, so the product is exact unless subnormal.
+        let (mut j, mut n_big) = (norm_exp, 0u32);
+        while j > 1000 {
+            n_big += 1;
+            j -= 1000;
+        }
+        RawWeight {
+            beta,
+            norm_exp,
+            shift: norm_exp as f64 * std::f64::consts::LN_2,
+            n_big,
+            big: 2f64.powi(-1000),
+            last: 2f64.powi(-j),
+        }
+    }
+
+    /// The weight of return `r`.
+    #[inline]
+    pub fn of(&self, r: f64) -> f64 {
+        if self.beta == 0.0 {
+            return r;
+        }
+        let x = self.beta * r;
+        let e = x.exp();
+        if self.norm_exp == 0 {
+            e
+        } else if e.is_finite() {
+            let mut v = e;
+            for _ in 0..self.n_big {
+                v *= self.big;
+            }
+            v * self.last
+        } else {
+            (x - self.shift).exp()
+        }
+    }
+}
+
+/// The baseline step of [`step_weights`] on one iteration's weights, in place: nothing for
+/// `None` and `Critic` (the trainer subtracts V_φ(s_t) itself: it needs the states), the
+/// batch mean, or the standardisation.
+pub fn apply_baseline(w: &mut [f64], baseline: Baseline) {
     let batch = match baseline {
         Baseline::None | Baseline::Critic => false,
         Baseline::BatchMean | Baseline::Standardize => true,
@@ -197,6 +233,62 @@ pub fn step_weights_into(
         for v in w.iter_mut() {
             *v = (*v - mean) * scale;
         }
+    }
+}
+
+/// E-step weights of an environment whose every step earns exactly +1 (cart-pole,
+/// [`Env::UNIT_REWARD`]): then R_t depends only on the steps left, k = len − t, and so does
+/// its raw weight. Kept per agent by k (filled as longer episodes arrive), so an episode's
+/// weights are table reads instead of a dependent reward-to-go recursion and an `exp` per
+/// step; the entries are [`reward_to_go`]'s R and [`RawWeight::of`] of it, so the bits are
+/// those of [`step_weights_into`] (`tests/em.rs`).
+#[derive(Clone, Debug)]
+pub struct UnitRewardWeights {
+    gamma: f64,
+    raw: RawWeight,
+    /// `rtg[k]`: R with k steps left (`rtg[0]` = 0).
+    rtg: Vec<f64>,
+    /// `w[k]`: the raw weight of `rtg[k]`.
+    w: Vec<f64>,
+}
+
+impl UnitRewardWeights {
+    pub fn new(beta: f64, norm_exp: i32, gamma: f64) -> Self {
+        UnitRewardWeights {
+            gamma,
+            raw: RawWeight::new(beta, norm_exp),
+            rtg: vec![0.0],
+            w: vec![0.0],
+        }
+    }
+
+    fn grow(&mut self, k: usize) {
+        while self.rtg.len() <= k {
+            // The recursion of `reward_to_go`: acc = 1 + γ·acc, one step further back.
+            let r = 1.0 + self.gamma * self.rtg[self.rtg.len() - 1];
+            self.rtg.push(r);
+            self.w.push(self.raw.of(r));
+        }
+    }
+
+    /// [`step_weights_into`] for episodes of +1 rewards of lengths `lens` (back to back).
+    pub fn weights_into(
+        &mut self,
+        lens: &[u32],
+        weighting: Weighting,
+        baseline: Baseline,
+        w: &mut Vec<f64>,
+    ) {
+        w.clear();
+        for &n in lens {
+            let n = n as usize;
+            self.grow(n);
+            match weighting {
+                Weighting::RewardToGo => w.extend(self.w[1..=n].iter().rev()),
+                Weighting::Trajectory => w.extend(std::iter::repeat_n(self.w[n], n)),
+            }
+        }
+        apply_baseline(w, baseline);
     }
 }
 
@@ -329,7 +421,7 @@ pub fn initial_params(cfg: &RunConfig, seed: u64) -> Vec<f64> {
 #[allow(clippy::needless_range_loop)]
 pub(crate) fn choose_actions<T: Real, const L: usize>(
     d: &[T; L],
-    rngs: &mut [Stream; L],
+    rngs: &mut LaneStreams<L>,
     greedy: bool,
 ) -> [bool; L] {
     // Lane loops written out (not `array::from_fn`, which may be outlined and then compiled
@@ -341,9 +433,10 @@ pub(crate) fn choose_actions<T: Real, const L: usize>(
         }
     } else {
         let p = policy::prob_right(d);
+        let bits = rngs.next_u64();
         let mut u = [T::ZERO; L];
-        for (ul, rng) in u.iter_mut().zip(rngs.iter_mut()) {
-            *ul = T::unit_from_bits(rng.next_u64());
+        for l in 0..L {
+            u[l] = T::unit_from_bits(bits[l]);
         }
         for l in 0..L {
             right[l] = u[l] < p[l];
@@ -581,7 +674,12 @@ fn lane_m_step<T: Real>(
 ) -> bool {
     for m in 0..cfg.m_steps {
         if lay.hidden == 16 {
-            lane_grad_fixed::<T, 16>(lay, m == 0, p, obs, right, d0, w, &mut s.c, &mut s.grad);
+            // `first` as a constant: the K = 1 loop is compiled without the recompute path.
+            if m == 0 {
+                lane_grad_fixed::<T, 16, true>(lay, p, obs, right, d0, w, &mut s.c, &mut s.grad);
+            } else {
+                lane_grad_fixed::<T, 16, false>(lay, p, obs, right, d0, w, &mut s.c, &mut s.grad);
+            }
         } else {
             lane_grad(lay, m == 0, p, obs, right, d0, w, s);
         }
@@ -711,12 +809,15 @@ fn lane_grad<T: Real>(
 /// [`lane_grad`] for a hidden width known at compile time: parameters and gradient
 /// accumulators live in registers for the whole episode, and for the first step the
 /// c_t = w_t·∂log π/∂d are computed for all steps up front (vectorised along t).
-/// Same operations per parameter and step as [`lane_grad`].
+/// Same operations per parameter and step as [`lane_grad`], except that the output
+/// layer's a = 0 gradients are not accumulated but taken as 0 − (the a = 1 ones): they are
+/// Σ −c·h and Σ −c against Σ c·h and Σ c, accumulated from +0 in the same order, and under
+/// round-to-nearest fl(−x − y) = −fl(x + y), while neither sum can reach −0; so 0 − x is
+/// that accumulator bit for bit (+0 where x is +0). `FIRST`: θ is the rollout's θ.
 #[inline(always)]
 #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
-fn lane_grad_fixed<T: Real, const H: usize>(
+fn lane_grad_fixed<T: Real, const H: usize, const FIRST: bool>(
     lay: Layout,
-    first: bool,
     p: &[[T; 1]],
     obs: &[[T; 4]],
     right: &[bool],
@@ -741,7 +842,7 @@ fn lane_grad_fixed<T: Real, const H: usize>(
         dw[j] = w21[j] - w20[j];
     }
     let (b20, b21) = (p[lay.b2(0)][0], p[lay.b2(1)][0]);
-    if first {
+    if FIRST {
         let d0 = &d0[..n];
         for t in 0..n {
             let d = d0[t];
@@ -754,8 +855,8 @@ fn lane_grad_fixed<T: Real, const H: usize>(
         }
     }
     let mut gw = [[T::ZERO; H]; 4];
-    let (mut gb1, mut g20, mut g21) = ([T::ZERO; H], [T::ZERO; H], [T::ZERO; H]);
-    let (mut gb20, mut gb21) = (T::ZERO, T::ZERO);
+    let (mut gb1, mut g21) = ([T::ZERO; H], [T::ZERO; H]);
+    let mut gb21 = T::ZERO;
     for t in 0..n {
         let o = obs[t];
         let mut pre = [T::ZERO; H];
@@ -767,7 +868,7 @@ fn lane_grad_fixed<T: Real, const H: usize>(
             a += w1[3][j] * o[3];
             pre[j] = a;
         }
-        let ct = if first {
+        let ct = if FIRST {
             c[t]
         } else {
             let (mut z0, mut z1) = (b20, b21);
@@ -785,13 +886,11 @@ fn lane_grad_fixed<T: Real, const H: usize>(
             w[t] * g
         };
         gb21 += ct;
-        gb20 -= ct;
         for j in 0..H {
             let pj = pre[j];
             let on = pj > T::ZERO;
             let hj = if on { pj } else { T::ZERO };
             g21[j] += ct * hj;
-            g20[j] -= ct * hj;
             let g = ct * dw[j];
             let dh = if on { g } else { T::ZERO };
             gb1[j] += dh;
@@ -806,10 +905,10 @@ fn lane_grad_fixed<T: Real, const H: usize>(
             grad[lay.w1(j, i)][0] = gw[i][j];
         }
         grad[lay.b1(j)][0] = gb1[j];
-        grad[lay.w2(0, j)][0] = g20[j];
+        grad[lay.w2(0, j)][0] = T::ZERO - g21[j];
         grad[lay.w2(1, j)][0] = g21[j];
     }
-    grad[lay.b2(0)][0] = gb20;
+    grad[lay.b2(0)][0] = T::ZERO - gb21;
     grad[lay.b2(1)][0] = gb21;
 }
 
@@ -825,6 +924,8 @@ struct LaneAgent {
     /// The critic φ and its optimiser (`baseline: critic`; empty otherwise).
     critic: Vec<[f32; 1]>,
     critic_opt: Optimizer<f32, 1>,
+    /// Its E-step weights by steps left, for environments with [`Env::UNIT_REWARD`].
+    unit_w: UnitRewardWeights,
     lengths: Vec<u32>,
     returns: Vec<f64>,
     env_steps: u64,
@@ -913,14 +1014,17 @@ fn train_env<const L: usize, E: Env<f32, L>>(
     let cap = n_ep * t_max;
     let mut scratch = LaneScratch::<f32>::new(lay);
     scratch.c = vec![0.0; cap];
-    let mut obs_buf = vec![[0.0f32; 4]; L * cap];
-    let mut right_buf = vec![false; L * cap];
-    let mut d_buf = vec![0.0f32; L * cap];
-    let mut rew_buf = vec![0.0f64; L * cap];
+    let mut obs_buf = vec![[0.0f32; 4]; L * (cap + 1)];
+    let mut right_buf = vec![false; L * (cap + 1)];
+    let mut d_buf = vec![0.0f32; L * (cap + 1)];
+    // Per-step rewards and their reward-to-go: not needed with +1 rewards (weights by steps
+    // left, [`UnitRewardWeights`]).
+    let rcap = if E::UNIT_REWARD { 0 } else { cap };
+    let mut rew_buf = vec![0.0f64; L * rcap];
     let mut reward = [0.0f64; L];
     let mut w_buf = vec![0.0f32; cap];
     // The iteration's reward-to-go and f64 weights (scratch, reused every iteration).
-    let mut rtg_buf = vec![0.0f64; cap];
+    let mut rtg_buf = vec![0.0f64; rcap];
     let mut w64: Vec<f64> = Vec::with_capacity(cap);
     let mut bcs = BiasCorrections::new(adam);
     // Critic scratch: V_φ(s_t), the targets y_t, the critic's gradient.
@@ -929,10 +1033,21 @@ fn train_env<const L: usize, E: Env<f32, L>>(
     let mut y_buf = vec![0.0f32; ccap];
     let mut cgrad_buf = vec![[0.0f32; 1]; cgrad];
     let mut fill = [0usize; L];
+    // Where lane l's next step goes in the iteration buffers: l·(cap + 1) + fill[l] + the
+    // episode's steps so far. Every lane writes every step, without a branch (a lane with
+    // no agent writes into its own region, which nothing reads; the extra slot per lane
+    // takes a finished lane's writes).
+    let stride = cap + 1;
+    let mut wpos: [usize; L] = std::array::from_fn(|l| l * stride);
     let mut pre = vec![[0.0f32; L]; lay.hidden];
     let mut params: Vec<[f32; L]> = vec![[0.0; L]; np];
     let mut lanes: Vec<Option<LaneAgent>> = (0..L).map(|_| None).collect();
-    let mut rngs: [Stream; L] = std::array::from_fn(|_| stream(0, Purpose::Train, 0));
+    // Bit l set: lane l holds an agent (counted every step; `lanes` holds large structs).
+    const { assert!(L <= 64, "a pack's lanes fit a u64 mask") };
+    let mut occupied = 0u64;
+    // Each lane's episode stream: drawn from for the reset as a scalar rand_xoshiro stream,
+    // then continued here for the actions, all lanes at once.
+    let mut rngs = LaneStreams::<L>::default();
     let mut env = E::new(model);
     let mut counts = LaneSteps::default();
 
@@ -942,6 +1057,7 @@ fn train_env<const L: usize, E: Env<f32, L>>(
         ($l:expr) => {{
             let l: usize = $l;
             lanes[l] = None;
+            occupied &= !(1u64 << l);
             while let Some(job) = src.next() {
                 match job {
                     Job::Fresh(id, agent) => {
@@ -962,9 +1078,12 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                         for (pp, &v) in params.iter_mut().zip(&init) {
                             pp[l] = <f32 as Real>::from_f64(v);
                         }
-                        rngs[l] = stream(agent.seed, Purpose::Train, 0);
-                        env.reset_lane(l, &mut rngs[l], agent.seed, train_env_index(0));
+                        let mut rng = stream(agent.seed, Purpose::Train, 0);
+                        env.reset_lane(l, &mut rng, agent.seed, train_env_index(0));
+                        rngs.set(l, &rng);
                         fill[l] = 0;
+                        wpos[l] = l * stride;
+                        occupied |= 1u64 << l;
                         lanes[l] = Some(LaneAgent {
                             id,
                             agent,
@@ -978,6 +1097,11 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                                 Vec::new()
                             },
                             critic_opt: Optimizer::new(cfg.optimizer, adam, cnp),
+                            unit_w: UnitRewardWeights::new(
+                                agent.beta,
+                                norm_exp(cfg, agent.beta),
+                                cfg.gamma,
+                            ),
                             lengths: Vec::with_capacity(cfg.train_episodes as usize),
                             returns: Vec::with_capacity(cfg.train_episodes as usize),
                             env_steps: 0,
@@ -995,15 +1119,20 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                         for (pp, v) in params.iter_mut().zip(&la.params) {
                             pp[l] = v[0];
                         }
-                        let (at, n) = (l * cap, obs.len());
+                        let (at, n) = (l * stride, obs.len());
                         obs_buf[at..at + n].copy_from_slice(&obs);
                         right_buf[at..at + n].copy_from_slice(&right);
                         d_buf[at..at + n].copy_from_slice(&d);
-                        rew_buf[at..at + n].copy_from_slice(&rew);
+                        if !E::UNIT_REWARD {
+                            rew_buf[l * cap..l * cap + n].copy_from_slice(&rew);
+                        }
                         fill[l] = n;
+                        wpos[l] = l * stride + n;
                         let (seed, e) = (la.agent.seed, la.episode as u64);
-                        rngs[l] = stream(seed, Purpose::Train, e);
-                        env.reset_lane(l, &mut rngs[l], seed, train_env_index(e));
+                        let mut rng = stream(seed, Purpose::Train, e);
+                        env.reset_lane(l, &mut rng, seed, train_env_index(e));
+                        rngs.set(l, &rng);
+                        occupied |= 1u64 << l;
                         lanes[l] = Some(la);
                     }
                 }
@@ -1034,31 +1163,49 @@ fn train_env<const L: usize, E: Env<f32, L>>(
         let right = choose_actions(&d, &mut rngs, false);
         let was_alive = *env.alive();
         let steps_before = *env.steps();
+        let mut obs_l = [[0.0f32; 4]; L];
         for l in 0..L {
-            if was_alive[l] {
-                let at = l * cap + fill[l] + steps_before[l] as usize;
-                obs_buf[at] = [obs[0][l], obs[1][l], obs[2][l], obs[3][l]];
-                right_buf[at] = right[l];
-                d_buf[at] = d[l];
-            }
+            obs_l[l] = [obs[0][l], obs[1][l], obs[2][l], obs[3][l]];
+        }
+        for l in 0..L {
+            let at = wpos[l];
+            obs_buf[at] = obs_l[l];
+            right_buf[at] = right[l];
+            d_buf[at] = d[l];
+        }
+        for l in 0..L {
+            wpos[l] += was_alive[l] as usize;
         }
         counts.alive += env.step(&right, cfg.max_steps, &mut reward) as u64;
         counts.computed += L as u64;
-        for l in 0..L {
-            if was_alive[l] {
-                rew_buf[l * cap + fill[l] + steps_before[l] as usize] = reward[l];
+        if !E::UNIT_REWARD {
+            for l in 0..L {
+                if was_alive[l] {
+                    rew_buf[l * cap + fill[l] + steps_before[l] as usize] = reward[l];
+                }
             }
         }
-        for l in 0..L {
-            if !was_alive[l] || env.alive()[l] {
-                continue;
+        // Lanes whose episode ended at this step, as a bit mask (rare: ~1 step in 10²).
+        let mut ended = 0u64;
+        {
+            let alive = env.alive();
+            for l in 0..L {
+                ended |= ((was_alive[l] & !alive[l]) as u64) << l;
             }
+        }
+        while ended != 0 {
+            let l = ended.trailing_zeros() as usize;
+            ended &= ended - 1;
             let la = lanes[l].as_mut().expect("a running lane has an agent");
             let len = env.steps()[l] as usize;
             let ep_at = l * cap + fill[l];
             la.lengths.push(len as u32);
-            la.returns
-                .push(rew_buf[ep_at..ep_at + len].iter().fold(0.0, |a, &r| a + r));
+            la.returns.push(if E::UNIT_REWARD {
+                // Σ of len ones in f64, exactly.
+                len as f64
+            } else {
+                rew_buf[ep_at..ep_at + len].iter().fold(0.0, |a, &r| a + r)
+            });
             la.env_steps += len as u64;
             la.episode += 1;
             fill[l] += len;
@@ -1066,28 +1213,33 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                 // ---- Lane l's iteration k: E-step weights, baseline, M-step.
                 let k = la.episode / n_ep - 1;
                 let lens = &la.lengths[la.lengths.len() - n_ep..];
-                let mut at = 0;
-                for &n in lens {
-                    let ep = l * cap + at..l * cap + at + n as usize;
-                    reward_to_go_rewards_into(&rew_buf[ep], cfg.gamma, &mut rtg_buf[at..]);
-                    at += n as usize;
+                if E::UNIT_REWARD {
+                    la.unit_w
+                        .weights_into(lens, cfg.weighting, cfg.baseline, &mut w64);
+                } else {
+                    let mut at = 0;
+                    for &n in lens {
+                        let ep = l * cap + at..l * cap + at + n as usize;
+                        reward_to_go_rewards_into(&rew_buf[ep], cfg.gamma, &mut rtg_buf[at..]);
+                        at += n as usize;
+                    }
+                    step_weights_into(
+                        &rtg_buf[..at],
+                        lens,
+                        la.agent.beta,
+                        cfg.weighting,
+                        la.norm_exp,
+                        cfg.baseline,
+                        &mut w64,
+                    );
                 }
-                step_weights_into(
-                    &rtg_buf[..at],
-                    lens,
-                    la.agent.beta,
-                    cfg.weighting,
-                    la.norm_exp,
-                    cfg.baseline,
-                    &mut w64,
-                );
                 let w = &w64;
                 let steps = fill[l];
                 let red = match cfg.reduce {
                     Reduce::Sum => 1.0,
                     Reduce::Mean => 1.0 / steps.max(1) as f64,
                 };
-                let base = l * cap;
+                let base = l * stride;
                 let mut critic_diverged = false;
                 if use_critic {
                     // Subtract-then-fit: the baseline is V_{φ^k}, fitted on earlier
@@ -1122,6 +1274,7 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                     && (!use_critic
                         || w_buf[..steps].iter().fold(true, |ok, v| ok & v.is_finite()));
                 fill[l] = 0;
+                wpos[l] = l * stride;
                 let diverged = !finite
                     || critic_diverged
                     || lane_m_step(
@@ -1140,6 +1293,7 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                     );
                 if diverged || la.episode == iters * n_ep {
                     let la = lanes[l].take().expect("lane has an agent");
+                    occupied &= !(1u64 << l);
                     let id = la.id;
                     src.done(id, la.outcome(diverged));
                     if to_hand > 0 {
@@ -1156,29 +1310,36 @@ fn train_env<const L: usize, E: Env<f32, L>>(
             if to_hand > 0 {
                 // Between two episodes: the agent leaves with its iteration buffer.
                 let la = lanes[l].take().expect("lane has an agent");
-                let (at, n) = (l * cap, fill[l]);
+                occupied &= !(1u64 << l);
+                let (at, n) = (l * stride, fill[l]);
                 fill[l] = 0;
+                wpos[l] = l * stride;
                 src.handed(Migrant {
                     la,
                     obs: obs_buf[at..at + n].to_vec(),
                     right: right_buf[at..at + n].to_vec(),
                     d: d_buf[at..at + n].to_vec(),
-                    rew: rew_buf[at..at + n].to_vec(),
+                    rew: if E::UNIT_REWARD {
+                        Vec::new()
+                    } else {
+                        rew_buf[l * cap..l * cap + n].to_vec()
+                    },
                 });
                 left!();
                 continue;
             }
-            rngs[l] = stream(la.agent.seed, Purpose::Train, la.episode as u64);
+            let mut rng = stream(la.agent.seed, Purpose::Train, la.episode as u64);
             env.reset_lane(
                 l,
-                &mut rngs[l],
+                &mut rng,
                 la.agent.seed,
                 train_env_index(la.episode as u64),
             );
+            rngs.set(l, &rng);
         }
         if to_hand == 0 {
             if !closed {
-                let live = lanes.iter().filter(|a| a.is_some()).count();
+                let live = occupied.count_ones() as usize;
                 if live < L && src.ready() {
                     for l in 0..L {
                         if lanes[l].is_none() {
@@ -1187,7 +1348,7 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                     }
                 }
             }
-            let live = lanes.iter().filter(|a| a.is_some()).count();
+            let live = occupied.count_ones() as usize;
             if L > 1 && live > 0 {
                 to_hand = src.hand_over(live, L).min(live);
                 closed |= to_hand > 0;

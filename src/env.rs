@@ -69,6 +69,11 @@ pub trait Env<T: Real, const L: usize> {
     /// What the environment is built from (cart-pole: its physics; the chain: its keys).
     type Model;
 
+    /// Every step of every episode earns exactly +1.0 (cart-pole). Then an episode's
+    /// return is its length and R_t depends only on the steps left, which the trainer and
+    /// the test runs use instead of storing and summing rewards (same bits).
+    const UNIT_REWARD: bool = false;
+
     /// All lanes dead; [`Env::reset_lane`] starts them.
     fn new(model: &Self::Model) -> Self;
 
@@ -106,6 +111,7 @@ pub struct CartPole<T, const L: usize> {
 
 impl<T: Real, const L: usize> Env<T, L> for CartPole<T, L> {
     type Model = Physics;
+    const UNIT_REWARD: bool = true;
 
     fn new(model: &Physics) -> Self {
         CartPole {

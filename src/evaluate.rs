@@ -13,7 +13,7 @@ use crate::env::{test_env_index, CartPole, Env};
 use crate::policy::{self, Layout};
 use crate::real::Real;
 use crate::risky_chain::{Chain, RiskyChain};
-use crate::rng::{stream, Purpose, Stream};
+use crate::rng::{stream, LaneStreams, Purpose};
 use crate::simd::{isa_dispatch, Isa};
 
 /// Cart-pole episode lengths (= returns) of the test runs of a pack of agents under one
@@ -170,7 +170,7 @@ fn test_on<const L: usize, E: Env<f32, L>>(spec: &EnvTestSpec, model: &E::Model)
     // test, e) and is written to its own slot, so the results are those of the
     // episode-by-episode loop, whichever lane runs it and whatever shares the pack.
     let mut env = E::new(model);
-    let mut rngs: [Stream; L] = std::array::from_fn(|l| stream(seeds[pick(l)], Purpose::Test, 0));
+    let mut rngs = LaneStreams::<L>::default();
     // Per lane: (agent, episode) running, if any; whose parameters it holds.
     let mut job: [Option<(usize, u32)>; L] = [None; L];
     let mut holds: [usize; L] = std::array::from_fn(pick);
@@ -200,8 +200,9 @@ fn test_on<const L: usize, E: Env<f32, L>>(spec: &EnvTestSpec, model: &E::Model)
                 }
                 let e = next_ep[j];
                 next_ep[j] += 1;
-                rngs[l] = stream(seeds[j], Purpose::Test, e as u64);
-                env.reset_lane(l, &mut rngs[l], seeds[j], test_env_index(model_index, e));
+                let mut rng = stream(seeds[j], Purpose::Test, e as u64);
+                env.reset_lane(l, &mut rng, seeds[j], test_env_index(model_index, e));
+                rngs.set(l, &rng);
                 ret[l] = 0.0;
                 job[l] = Some((j, e));
             }
@@ -216,17 +217,31 @@ fn test_on<const L: usize, E: Env<f32, L>>(spec: &EnvTestSpec, model: &E::Model)
         let right = choose_actions(&d, &mut rngs, greedy);
         let was_alive = *env.alive();
         out.steps += env.step(&right, max_steps, &mut reward) as u64;
-        for l in 0..L {
-            if !was_alive[l] {
-                continue;
+        if !E::UNIT_REWARD {
+            for l in 0..L {
+                if was_alive[l] {
+                    ret[l] += reward[l];
+                }
             }
-            ret[l] += reward[l];
-            if !env.alive()[l] {
-                let (j, e) = job[l].expect("a live lane runs an episode");
-                out.lengths[j][e as usize] = env.steps()[l];
-                out.returns[j][e as usize] = ret[l];
-                start!(l);
+        }
+        // Lanes whose episode ended at this step, as a bit mask.
+        const { assert!(L <= 64, "a pack's lanes fit a u64 mask") };
+        let mut ended = 0u64;
+        {
+            let alive = env.alive();
+            for l in 0..L {
+                ended |= ((was_alive[l] & !alive[l]) as u64) << l;
             }
+        }
+        while ended != 0 {
+            let l = ended.trailing_zeros() as usize;
+            ended &= ended - 1;
+            let (j, e) = job[l].expect("a live lane runs an episode");
+            let len = env.steps()[l];
+            out.lengths[j][e as usize] = len;
+            // +1 per step: the sum of the rewards is the length, exactly.
+            out.returns[j][e as usize] = if E::UNIT_REWARD { len as f64 } else { ret[l] };
+            start!(l);
         }
     }
     out

@@ -101,6 +101,9 @@ pub fn forward<T: Real, const L: usize>(
     obs: &[[T; L]; 4],
     pre: &mut [[T; L]],
 ) -> [T; L] {
+    if lay.hidden == 16 {
+        return forward_fixed::<T, L, 16>(lay, params, obs, pre);
+    }
     let h = lay.hidden;
     let mut z0 = params[lay.b2(0)];
     let mut z1 = params[lay.b2(1)];
@@ -135,6 +138,52 @@ pub fn forward<T: Real, const L: usize>(
     // Explicit lane loops, not `std::array::from_fn`: from_fn is not always inlined, and an
     // outlined helper is compiled at baseline (SSE2) outside the ISA wrappers of
     // `crate::simd` (it was ~25% of the samples when it happened).
+    let mut d = [T::ZERO; L];
+    for l in 0..L {
+        d[l] = z1[l] - z0[l];
+    }
+    d
+}
+
+/// [`forward`] for a hidden width known at compile time (the paper's 16): the same
+/// operations in the same order per lane, with the unit loop unrolled and the parameter
+/// offsets constants (the runtime-width loop re-derived and bounds-checked them per unit:
+/// about half its instructions).
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+fn forward_fixed<T: Real, const L: usize, const H: usize>(
+    lay: Layout,
+    params: &[[T; L]],
+    obs: &[[T; L]; 4],
+    pre: &mut [[T; L]],
+) -> [T; L] {
+    debug_assert_eq!(lay.hidden, H);
+    let (params, pre) = (&params[..n_params(H)], &mut pre[..H]);
+    let mut z0 = params[7 * H];
+    let mut z1 = params[7 * H + 1];
+    let o = *obs;
+    for j in 0..H {
+        let w = [
+            params[4 * j],
+            params[4 * j + 1],
+            params[4 * j + 2],
+            params[4 * j + 3],
+        ];
+        let (b1, w20, w21) = (params[4 * H + j], params[5 * H + j], params[6 * H + j]);
+        let mut acc = b1;
+        for l in 0..L {
+            let mut a = acc[l];
+            a += w[0][l] * o[0][l];
+            a += w[1][l] * o[1][l];
+            a += w[2][l] * o[2][l];
+            a += w[3][l] * o[3][l];
+            acc[l] = a;
+            let hj = a.max(T::ZERO);
+            z0[l] += w20[l] * hj;
+            z1[l] += w21[l] * hj;
+        }
+        pre[j] = acc;
+    }
     let mut d = [T::ZERO; L];
     for l in 0..L {
         d[l] = z1[l] - z0[l];

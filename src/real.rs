@@ -131,7 +131,9 @@ impl Real for f32 {
     }
     #[inline(always)]
     fn unit_from_bits(bits: u64) -> Self {
-        (bits >> 40) as f32 * (1.0 / (1u32 << 24) as f32)
+        // < 2^24, so through i32 the conversion is exact and the same value as from u64;
+        // i32 → f32 is one vector instruction on every x86 level (u64 → f32 is not).
+        ((bits >> 40) as i32) as f32 * (1.0 / (1u32 << 24) as f32)
     }
     #[inline(always)]
     fn sin(self) -> Self {

@@ -55,6 +55,56 @@ pub fn stream(seed: u64, purpose: Purpose, index: u64) -> Xoshiro256PlusPlus {
     Xoshiro256PlusPlus::from_seed(bytes)
 }
 
+/// L Xoshiro256++ generators in SoA form, stepped together: lane l yields exactly the
+/// numbers rand_xoshiro's [`Stream`] would from the state it was [`LaneStreams::set`]
+/// from (the same algorithm, word for word; `tests/rng.rs` checks it against rand_xoshiro).
+/// The lane loops stepped one scalar generator per lane (a dependent chain of ~10 integer
+/// operations each, 16 per pack step); here each operation covers all lanes at once.
+#[derive(Clone, Debug)]
+pub struct LaneStreams<const L: usize> {
+    s: [[u64; L]; 4],
+}
+
+impl<const L: usize> Default for LaneStreams<L> {
+    fn default() -> Self {
+        LaneStreams { s: [[0; L]; 4] }
+    }
+}
+
+impl<const L: usize> LaneStreams<L> {
+    /// Lane l continues from `stream`'s current state (e.g. after its reset draws).
+    pub fn set(&mut self, l: usize, stream: &Stream) {
+        let b = stream.state();
+        for i in 0..4 {
+            let mut w = [0u8; 8];
+            w.copy_from_slice(&b[8 * i..8 * i + 8]);
+            self.s[i][l] = u64::from_le_bytes(w);
+        }
+    }
+
+    /// The next u64 of every lane.
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)]
+    pub fn next_u64(&mut self) -> [u64; L] {
+        let [s0, s1, s2, s3] = &mut self.s;
+        let mut out = [0u64; L];
+        for l in 0..L {
+            out[l] = s0[l]
+                .wrapping_add(s3[l])
+                .rotate_left(23)
+                .wrapping_add(s0[l]);
+            let t = s1[l] << 17;
+            s2[l] ^= s0[l];
+            s3[l] ^= s1[l];
+            s1[l] ^= s2[l];
+            s0[l] ^= s3[l];
+            s2[l] ^= t;
+            s3[l] = s3[l].rotate_left(45);
+        }
+        out
+    }
+}
+
 /// Uniform f64 in [0, 1) with 53 random bits.
 #[inline]
 pub fn unit_f64(rng: &mut Xoshiro256PlusPlus) -> f64 {

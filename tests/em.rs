@@ -29,8 +29,8 @@ use rand_core::Rng;
 use rsem::cartpole::{reset_state, Batch, LanePhysics, Physics};
 use rsem::config::{Baseline, Reduce, RunConfig, Status, Weighting};
 use rsem::em::{
-    initial_params, max_return, normalize_exponent, reward_to_go, step_weights, train_pack, Agent,
-    TrainOutcome, LANES,
+    initial_params, max_return, normalize_exponent, reward_to_go, step_weights, step_weights_into,
+    train_pack, Agent, TrainOutcome, UnitRewardWeights, LANES,
 };
 use rsem::evaluate::test_pack;
 use rsem::optim::{OptimizerKind, Schedule};
@@ -259,6 +259,39 @@ proptest! {
                 sum.abs() <= 1e-12 * scale * abs_sum + subnormal_ulp,
                 "{:?}: sum {} vs weights' abs sum {}", baseline, sum, abs_sum
             );
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    /// The trainer's +1-reward path (weights read from a per-agent table by steps left,
+    /// grown as longer episodes arrive, reused across iterations) gives the bits of the
+    /// general path (reward-to-go recursion, then `step_weights_into`) for any β, any
+    /// `normalize` exponent — including j > 1000 and e^{βR} overflowing to the shifted
+    /// form — both weightings and every baseline.
+    #[test]
+    fn unit_reward_weight_table_equals_the_recursion(
+        beta in prop_oneof![Just(0.0f64), -20.0f64..20.0, -0.02f64..0.02],
+        iters in proptest::collection::vec(proptest::collection::vec(1u32..=500, 1..5), 1..5),
+        gamma in prop_oneof![Just(1.0f64), Just(0.99f64), 0.5f64..1.0],
+        normalize in any::<bool>(),
+        traj in any::<bool>(),
+        baseline in prop_oneof![
+            Just(Baseline::None), Just(Baseline::BatchMean), Just(Baseline::Standardize),
+            Just(Baseline::Critic)
+        ],
+    ) {
+        let weighting = if traj { Weighting::Trajectory } else { Weighting::RewardToGo };
+        let j = if normalize { normalize_exponent(beta, 500, gamma) } else { 0 };
+        let mut table = UnitRewardWeights::new(beta, j, gamma);
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for lens in &iters {
+            let rtg: Vec<f64> = lens.iter().flat_map(|&n| reward_to_go(n as usize, gamma)).collect();
+            step_weights_into(&rtg, lens, beta, weighting, j, baseline, &mut a);
+            table.weights_into(lens, weighting, baseline, &mut b);
+            prop_assert_eq!(bits(&a), bits(&b), "lens {:?}", lens);
         }
     }
 }
