@@ -38,7 +38,7 @@
 
 use crate::config::{Baseline, Reduce, RunConfig, Status, Weighting};
 use crate::critic::{self, CriticLayout};
-use crate::env::{reward_to_go_rewards_into, train_env_index, CartPole, Env, EnvKind};
+use crate::env::{ended_lanes, reward_to_go_rewards_into, train_env_index, CartPole, Env, EnvKind};
 use crate::optim::{step_size, AdamParams, BiasCorrections, Optimizer, ScheduleUnit};
 use crate::policy::{self, Layout};
 use crate::real::Real;
@@ -1185,14 +1185,7 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                 }
             }
         }
-        // Lanes whose episode ended at this step, as a bit mask (rare: ~1 step in 10²).
-        let mut ended = 0u64;
-        {
-            let alive = env.alive();
-            for l in 0..L {
-                ended |= ((was_alive[l] & !alive[l]) as u64) << l;
-            }
-        }
+        let mut ended = ended_lanes(&was_alive, env.alive());
         while ended != 0 {
             let l = ended.trailing_zeros() as usize;
             ended &= ended - 1;

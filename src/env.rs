@@ -153,6 +153,19 @@ impl<T: Real, const L: usize> Env<T, L> for CartPole<T, L> {
     }
 }
 
+/// Lanes alive before a step and not after it (their episode ended at that step), as a bit
+/// mask: bit l for lane l. Episode ends are rare (~1 lane-step in 10² on cart-pole), so the
+/// lane loops visit only these bits.
+#[inline(always)]
+pub fn ended_lanes<const L: usize>(was_alive: &[bool; L], alive: &[bool; L]) -> u64 {
+    const { assert!(L <= 64, "a pack's lanes fit a u64 mask") };
+    let mut ended = 0u64;
+    for l in 0..L {
+        ended |= ((was_alive[l] & !alive[l]) as u64) << l;
+    }
+    ended
+}
+
 /// Discounted reward-to-go R_t = Σ_{t'≥t} γ^{t'−t} r_{t'} of one episode's rewards (the R_t
 /// of eq. 8). Same recursion and order of operations as [`crate::em::reward_to_go`]
 /// (`acc = r_t + γ·acc`), so all-ones rewards give its bits exactly.

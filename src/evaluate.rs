@@ -9,7 +9,7 @@
 
 use crate::cartpole::Physics;
 use crate::em::choose_actions;
-use crate::env::{test_env_index, CartPole, Env};
+use crate::env::{ended_lanes, test_env_index, CartPole, Env};
 use crate::policy::{self, Layout};
 use crate::real::Real;
 use crate::risky_chain::{Chain, RiskyChain};
@@ -224,15 +224,7 @@ fn test_on<const L: usize, E: Env<f32, L>>(spec: &EnvTestSpec, model: &E::Model)
                 }
             }
         }
-        // Lanes whose episode ended at this step, as a bit mask.
-        const { assert!(L <= 64, "a pack's lanes fit a u64 mask") };
-        let mut ended = 0u64;
-        {
-            let alive = env.alive();
-            for l in 0..L {
-                ended |= ((was_alive[l] & !alive[l]) as u64) << l;
-            }
-        }
+        let mut ended = ended_lanes(&was_alive, env.alive());
         while ended != 0 {
             let l = ended.trailing_zeros() as usize;
             ended &= ended - 1;

@@ -121,19 +121,7 @@ pub fn forward<T: Real, const L: usize>(
             params[lay.w2(0, j)],
             params[lay.w2(1, j)],
         );
-        let mut acc = b1;
-        for l in 0..L {
-            let mut a = acc[l];
-            a += w[0][l] * o[0][l];
-            a += w[1][l] * o[1][l];
-            a += w[2][l] * o[2][l];
-            a += w[3][l] * o[3][l];
-            acc[l] = a;
-            let hj = a.max(T::ZERO);
-            z0[l] += w20[l] * hj;
-            z1[l] += w21[l] * hj;
-        }
-        pre[j] = acc;
+        pre[j] = unit(b1, &w, w20, w21, &o, &mut z0, &mut z1);
     }
     // Explicit lane loops, not `std::array::from_fn`: from_fn is not always inlined, and an
     // outlined helper is compiled at baseline (SSE2) outside the ISA wrappers of
@@ -143,6 +131,34 @@ pub fn forward<T: Real, const L: usize>(
         d[l] = z1[l] - z0[l];
     }
     d
+}
+
+/// Hidden unit j of [`forward`] for every lane: its pre-activation
+/// (((b1 + w1₀·o₀) + w1₁·o₁) + w1₂·o₂) + w1₃·o₃ (returned), and its ReLU's terms added to z₀, z₁.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+fn unit<T: Real, const L: usize>(
+    b1: [T; L],
+    w: &[[T; L]; 4],
+    w20: [T; L],
+    w21: [T; L],
+    o: &[[T; L]; 4],
+    z0: &mut [T; L],
+    z1: &mut [T; L],
+) -> [T; L] {
+    let mut acc = b1;
+    for l in 0..L {
+        let mut a = acc[l];
+        a += w[0][l] * o[0][l];
+        a += w[1][l] * o[1][l];
+        a += w[2][l] * o[2][l];
+        a += w[3][l] * o[3][l];
+        acc[l] = a;
+        let hj = a.max(T::ZERO);
+        z0[l] += w20[l] * hj;
+        z1[l] += w21[l] * hj;
+    }
+    acc
 }
 
 /// [`forward`] for a hidden width known at compile time (the paper's 16): the same
@@ -170,19 +186,7 @@ fn forward_fixed<T: Real, const L: usize, const H: usize>(
             params[4 * j + 3],
         ];
         let (b1, w20, w21) = (params[4 * H + j], params[5 * H + j], params[6 * H + j]);
-        let mut acc = b1;
-        for l in 0..L {
-            let mut a = acc[l];
-            a += w[0][l] * o[0][l];
-            a += w[1][l] * o[1][l];
-            a += w[2][l] * o[2][l];
-            a += w[3][l] * o[3][l];
-            acc[l] = a;
-            let hj = a.max(T::ZERO);
-            z0[l] += w20[l] * hj;
-            z1[l] += w21[l] * hj;
-        }
-        pre[j] = acc;
+        pre[j] = unit(b1, &w, w20, w21, &o, &mut z0, &mut z1);
     }
     let mut d = [T::ZERO; L];
     for l in 0..L {
