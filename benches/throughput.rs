@@ -14,7 +14,11 @@
 //! - `agent/paper_protocol`: one agent alone (L = 1) and agents in a pack of 16, train 1000
 //!   + test 500, per agent;
 //! - `sweep/threads=T`: the paper grid (300 runs) via `sweep::train_and_test` on a rayon pool of
-//!   T = 1, 2 threads, per env-step and per run.
+//!   T = 1, 2 threads, per env-step and per run;
+//! - `store/commit_parts_of_50`: the writer's work for the paper grid's records (trained once,
+//!   outside the measurement): `Dataset::commit` in parts of 50 runs into a fresh dataset,
+//!   then `Dataset::finalize`, per run. On a machine whose every core trains, this CPU is
+//!   taken from the trainers (the README's 2-thread efficiency).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use rsem::cartpole::{reset_state, step_batches_on, Batch, LanePhysics, Physics};
@@ -25,6 +29,7 @@ use rsem::grid::Grid;
 use rsem::policy::{init_params, kernels_on, n_params, pack};
 use rsem::rng::{stream, Purpose};
 use rsem::simd::Isa;
+use rsem::store::Dataset;
 use rsem::sweep::train_and_test;
 use std::hint::black_box;
 use std::time::Duration;
@@ -172,7 +177,8 @@ fn agent(c: &mut Criterion) {
     g.finish();
 }
 
-fn sweep(c: &mut Criterion) {
+/// The paper grid's runs (CI quick mode: 32 runs × 100 + 50 episodes).
+fn paper_runs() -> (Grid, Vec<rsem::grid::RunSpec>) {
     let mut grid = Grid::paper();
     let mut runs: Vec<_> = grid.runs().collect();
     if quick() {
@@ -184,6 +190,11 @@ fn sweep(c: &mut Criterion) {
         }
         grid.name.push_str("-quick");
     }
+    (grid, runs)
+}
+
+fn sweep(c: &mut Criterion) {
+    let (grid, runs) = paper_runs();
     let mut g = c.benchmark_group("sweep");
     g.sample_size(10);
     g.measurement_time(Duration::from_secs(30));
@@ -221,5 +232,33 @@ fn sweep(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, env_step, policy, em, agent, sweep);
+fn store(c: &mut Criterion) {
+    let (grid, runs) = paper_runs();
+    let n = runs.len();
+    let recs = std::sync::Mutex::new(Vec::new());
+    let never = std::sync::atomic::AtomicBool::new(false);
+    train_and_test(runs, 1, &never, &|r| {
+        recs.lock().expect("no panic").extend(r)
+    });
+    let mut recs = recs.into_inner().expect("no panic");
+    recs.sort_by_key(|r| r.run_id);
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let mut g = c.benchmark_group("store");
+    g.sample_size(20);
+    g.throughput(Throughput::Elements(n as u64));
+    g.bench_function(format!("{}/commit_parts_of_50", grid.name), |b| {
+        b.iter(|| {
+            let dir = tmp.path().join("ds");
+            let _ = std::fs::remove_dir_all(&dir);
+            let ds = Dataset::open(&dir, &grid, false).expect("open");
+            for part in recs.chunks(50) {
+                ds.commit(part, "all").expect("commit");
+            }
+            black_box(ds.finalize(None).expect("finalize"))
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, env_step, policy, em, agent, sweep, store);
 criterion_main!(benches);

@@ -18,9 +18,9 @@
 //! to encode once training is done. Every ≤ 16 trained agents
 //! of a task are tested with [`test_env`] and their records stream through a bounded
 //! channel to a writer thread, which encodes and commits them to the [`Dataset`] in batches
-//! at a lower CPU priority than the trainers (so memory stays flat, commits stay frequent,
-//! and writing uses the time the trainers leave). Cancellation stops the pools from giving
-//! out fresh agents; agents in flight finish and are committed.
+//! as they come (so memory stays flat, commits stay frequent, and little is left to write
+//! when training ends). Cancellation stops the pools from giving out fresh agents; agents
+//! in flight finish and are committed.
 //!
 //! Lane occupancy (printed in the run summary as `lane occupancy NN.N%`, and recorded in
 //! runs.parquet's footer as `rsem.lane_occupancy`) counts *training* environment steps
@@ -733,20 +733,6 @@ fn write_records(
     Ok(w)
 }
 
-/// Lower the calling thread's CPU priority (Linux: nice +10 for this thread only, as
-/// setpriority(PRIO_PROCESS, 0, …) applies to the calling thread there). Elsewhere, and
-/// if the call fails, the thread keeps its priority: only speed depends on it.
-fn lower_priority() {
-    #[cfg(target_os = "linux")]
-    {
-        unsafe extern "C" {
-            fn setpriority(which: i32, who: u32, prio: i32) -> i32;
-        }
-        // SAFETY: a plain syscall wrapper taking integers; it touches no memory of ours.
-        let _ = unsafe { setpriority(0, 0, 10) };
-    }
-}
-
 /// Run (or resume) the sweep of `grid` into `opts.out`. `cancel` stops it cleanly:
 /// packs not started are skipped, finished runs are committed.
 pub fn run_sweep(
@@ -790,14 +776,14 @@ pub fn run_sweep(
     let (tx, rx) = mpsc::sync_channel::<Vec<RunRecord>>(backlog);
     let stop = cancel.clone();
     let (written, trained) = std::thread::scope(|s| {
-        // The writer: Parquet encoding and commits on their own thread, at a lower CPU
-        // priority than the training threads, so that on a machine with `threads` cores it
-        // runs in the time the trainers leave (a queue's tail), not in theirs; the backlog
-        // bound makes the trainers wait for it if it falls behind.
+        // The writer: Parquet encoding and commits on their own thread, at the trainers'
+        // priority. (At nice +10 it was starved while every core trained, so on a machine
+        // with `threads` cores most of its work waited for the end, when one core encodes
+        // and the others idle: 90 of a 850 ms paper run on 2 threads.) The backlog bound
+        // makes the trainers wait for it if it falls behind.
         let writer = std::thread::Builder::new()
             .name("rsem-writer".into())
             .spawn_scoped(s, || {
-                lower_priority();
                 write_records(rx, &ds, opts, &shard_label, &cancel, &mut rep, pending)
             })
             .expect("cannot start the writer thread");
@@ -816,7 +802,7 @@ pub fn run_sweep(
     summary.lanes = trained.lanes;
     summary.env_steps = w.env_steps;
     summary.diverged = w.diverged;
-    // The last part and runs.parquet are written here, at normal priority: nothing trains now.
+    // The last part and runs.parquet: nothing trains now.
     summary.committed = w.committed + ds.commit(&w.rest, &shard_label)? as u64;
     summary.interrupted = cancel.load(Ordering::SeqCst);
     summary.complete = ds.finalize(summary.lane_occupancy())?;

@@ -61,3 +61,191 @@ fn schemas_match_golden_file() {
         "schema changed; if deliberate, rerun with RSEM_BLESS=1 and update the README"
     );
 }
+
+/// Records of every run of `grid`: fake episode lengths (returns differ from lengths so a
+/// swapped column shows), one model's worth of tests per test model, and every fourth run
+/// diverged (no test episodes, a shorter training curve).
+fn fake_records(grid: &Grid) -> Vec<rsem::record::RunRecord> {
+    grid.runs()
+        .map(|spec| {
+            let id = spec.run_id;
+            let diverged = id % 4 == 3;
+            let len = |m: u64, e: u64| (1 + (id * 31 + m * 7 + e * 13) % 200) as u32;
+            let train: Vec<u32> = (0..if diverged { 5 } else { 12 })
+                .map(|e| len(9, e))
+                .collect();
+            let models = spec.config.test_models.len() as u64;
+            let test: Vec<Vec<u32>> = if diverged {
+                Vec::new()
+            } else {
+                (0..models)
+                    .map(|m| (0..7 + m).map(|e| len(m, e)).collect())
+                    .collect()
+            };
+            rsem::record::RunRecord {
+                run_id: id,
+                axis_values: spec.axis_values.clone(),
+                status: if diverged {
+                    rsem::config::Status::Diverged
+                } else {
+                    rsem::config::Status::Ok
+                },
+                train_returns: train.iter().map(|&l| l as f64 + 0.25).collect(),
+                train_lengths: train,
+                test_returns: test
+                    .iter()
+                    .map(|m| m.iter().map(|&l| l as f64 * 0.5).collect())
+                    .collect(),
+                test_lengths: test,
+                policy: Vec::new(),
+                config: spec.config,
+                train_env_steps: 0,
+                test_env_steps: 0,
+                wall_s: 0.0,
+            }
+        })
+        .collect()
+}
+
+/// The value of `col` at `row` as text, whatever the column's type.
+fn cell(b: &arrow_array::RecordBatch, col: &str, row: usize) -> String {
+    let a = b
+        .column_by_name(col)
+        .unwrap_or_else(|| panic!("no column {col}"));
+    arrow_cast_free(a.as_ref(), row)
+}
+
+fn arrow_cast_free(a: &dyn arrow_array::Array, row: usize) -> String {
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::{Float64Type, UInt32Type, UInt64Type};
+    use arrow_schema::DataType;
+    assert!(a.is_valid(row), "nulls are never written");
+    match a.data_type() {
+        DataType::Float64 => a.as_primitive::<Float64Type>().value(row).to_string(),
+        DataType::UInt32 => a.as_primitive::<UInt32Type>().value(row).to_string(),
+        DataType::UInt64 => a.as_primitive::<UInt64Type>().value(row).to_string(),
+        DataType::Boolean => a.as_boolean().value(row).to_string(),
+        DataType::Utf8 => a.as_string::<i32>().value(row).to_string(),
+        t => panic!("unexpected type {t}"),
+    }
+}
+
+/// Every row of `test_returns` and `train_curves` is one episode of one record, in record
+/// order, with that record's run id, axis values and test model: checked cell by cell on
+/// grids with float, integer, boolean and enum axes, several test models and a
+/// `length_only` model (the `model_convention` column).
+#[test]
+fn batches_hold_every_episode_with_its_run_axes_and_model() {
+    use rsem::grid::Value;
+    use rsem::store::schema::{test_returns_batch, train_curves_batch};
+    let grids = [
+        Grid::paper(),
+        Grid::parse(
+            "name: wide\ngrid:\n  baseline: [none, standardize]\n  hidden: [8, 16]\n  normalize: [false, true]\n  seeds: 2\ntest:\n  episodes: 7\n  models: [{length: 0.5}, {length: 0.7, masspole: 0.2}]\n",
+            "wide.yaml",
+        )
+        .unwrap(),
+        Grid::parse(
+            "name: v\ngrid:\n  beta: [0.0, 0.1]\nvariants:\n  - {baseline: none, episodes_per_iter: 1}\n  - {baseline: batch_mean, episodes_per_iter: 2}\ntest:\n  models: [{length: 0.5}, {length: 0.7, convention: length_only}]\n",
+            "v.yaml",
+        )
+        .unwrap(),
+    ];
+    for grid in &grids {
+        let recs = fake_records(grid);
+        let names = grid.axis_names();
+        let axis_text =
+            |r: &rsem::record::RunRecord, k: usize| match (&names[k][..], &r.axis_values[k]) {
+                ("seed", _) => r.config.seed.to_string(),
+                (_, Value::F64(x)) => x.to_string(),
+                (_, Value::U32(x)) => x.to_string(),
+                (_, Value::Bool(x)) => x.to_string(),
+                (_, Value::Str(s)) => s.clone(),
+            };
+        let t = test_returns_batch(grid, &recs);
+        let c = train_curves_batch(grid, &recs);
+        let (mut tr, mut cr) = (0, 0);
+        for r in &recs {
+            for e in 0..r.train_lengths.len() {
+                assert_eq!(cell(&c, "run_id", cr), r.run_id.to_string());
+                for (k, n) in names.iter().enumerate() {
+                    assert_eq!(cell(&c, n, cr), axis_text(r, k), "{} axis {n}", grid.name);
+                }
+                assert_eq!(cell(&c, "episode", cr), e.to_string());
+                assert_eq!(cell(&c, "length", cr), r.train_lengths[e].to_string());
+                assert_eq!(cell(&c, "return", cr), r.train_returns[e].to_string());
+                cr += 1;
+            }
+            for (m, lens) in r.test_lengths.iter().enumerate() {
+                let phys = &r.config.test_models[m];
+                for (e, &l) in lens.iter().enumerate() {
+                    assert_eq!(cell(&t, "run_id", tr), r.run_id.to_string());
+                    for (k, n) in names.iter().enumerate() {
+                        assert_eq!(cell(&t, n, tr), axis_text(r, k), "{} axis {n}", grid.name);
+                    }
+                    assert_eq!(cell(&t, "model", tr), m.to_string());
+                    assert_eq!(cell(&t, "model_length", tr), phys.length.to_string());
+                    assert_eq!(cell(&t, "model_masspole", tr), phys.masspole.to_string());
+                    assert_eq!(cell(&t, "model_masscart", tr), phys.masscart.to_string());
+                    assert_eq!(cell(&t, "model_force_mag", tr), phys.force_mag.to_string());
+                    if let Some(col) = t.column_by_name("model_convention") {
+                        assert_eq!(arrow_cast_free(col.as_ref(), tr), phys.convention.as_str());
+                    }
+                    assert_eq!(cell(&t, "test_episode", tr), e.to_string());
+                    assert_eq!(cell(&t, "length", tr), l.to_string());
+                    assert_eq!(cell(&t, "return", tr), r.test_returns[m][e].to_string());
+                    tr += 1;
+                }
+            }
+        }
+        assert_eq!((t.num_rows(), c.num_rows()), (tr, cr), "{}", grid.name);
+        assert!(tr > 0 && cr > 0);
+    }
+    assert!(test_returns_batch(&grids[2], &fake_records(&grids[2]))
+        .column_by_name("model_convention")
+        .is_some());
+}
+
+/// `finalize` writes runs.parquet from the rows this process committed, and reads back only
+/// parts committed by others: the file must hold the same rows, in the same order, as a
+/// finalize that reads every part from disk (another process, here a second handle,
+/// committed one of the three parts).
+#[test]
+fn runs_parquet_from_committed_rows_equals_runs_parquet_read_from_the_parts() {
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let grid = Grid::parse(
+        "name: fin\ngrid:\n  beta: [-0.01, 0.0, 0.01]\n  seeds: 4\ntest:\n  episodes: 7\n",
+        "fin.yaml",
+    )
+    .unwrap();
+    let recs = fake_records(&grid);
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("ds");
+    let ds = rsem::store::Dataset::open(&dir, &grid, false).unwrap();
+    let other = rsem::store::Dataset::open(&dir, &grid, false).unwrap();
+    ds.commit(&recs[..5], "all").unwrap();
+    other.commit(&recs[5..8], "all").unwrap();
+    ds.commit(&recs[8..], "all").unwrap();
+    let rows = |p: &std::path::Path| -> Vec<arrow_array::RecordBatch> {
+        ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(p).unwrap())
+            .unwrap()
+            .build()
+            .unwrap()
+            .map(|b| b.unwrap())
+            .collect()
+    };
+    assert!(ds.finalize(Some(0.5)).unwrap());
+    let from_memory = rows(&dir.join("runs.parquet"));
+    let fresh = rsem::store::Dataset::open(&dir, &grid, false).unwrap();
+    assert!(fresh.finalize(Some(0.5)).unwrap());
+    let from_disk = rows(&dir.join("runs.parquet"));
+    assert_eq!(from_memory, from_disk);
+    let n: usize = from_disk.iter().map(|b| b.num_rows()).sum();
+    assert_eq!(n, recs.len());
+    let ids: Vec<String> = from_disk
+        .iter()
+        .flat_map(|b| (0..b.num_rows()).map(move |i| cell(b, "run_id", i)))
+        .collect();
+    let want: Vec<String> = (0..recs.len()).map(|i| i.to_string()).collect();
+    assert_eq!(ids, want);
+}

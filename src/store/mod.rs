@@ -41,7 +41,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::metadata::KeyValue;
-use parquet::file::properties::WriterProperties;
+use parquet::file::properties::{EnabledStatistics, WriterProperties};
 use parquet::schema::types::ColumnPath;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -120,7 +120,33 @@ pub struct Dataset {
     id: Option<String>,
     /// Shared lock on `DIR/.inuse`, held while this process uses the dataset.
     _inuse: File,
+    /// The `runs` rows of every part this process committed, with that part's `runs` file
+    /// as the manifest records it: [`Dataset::finalize`] writes these instead of reading
+    /// the parts back (most of its time, which comes after the last run trained, while
+    /// every core but one waits). A part whose manifest file differs is read from disk.
+    written_runs: std::sync::Mutex<BTreeMap<String, (PartFile, RecordBatch)>>,
 }
+
+/// zstd level of every Parquet file rsem writes. A fast (negative) level: most of a part's
+/// bytes are run-constant columns (run id, axes, test model) stored plain, which zstd's
+/// fast mode shrinks nearly as well as level 3 (paper grid: 1.06 MB of parts against
+/// 0.80 MB) for about a third less of the writer's CPU (≈ 50 ms per 300 runs, medians of
+/// alternating commits), and on a machine whose every core trains, the writer's CPU is
+/// taken from the trainers. Readers decompress every level alike.
+pub const ZSTD_LEVEL: i32 = -5;
+
+/// Columns of `test_returns` and `train_curves` written without statistics (see
+/// [`Dataset::props_with`]).
+const UNPRUNABLE: [&str; 8] = [
+    "test_episode",
+    "episode",
+    "return",
+    "length",
+    "model_length",
+    "model_masspole",
+    "model_masscart",
+    "model_force_mag",
+];
 
 /// Names rsem creates inside a dataset directory.
 const OWN_NAMES: [&str; 12] = [
@@ -462,6 +488,7 @@ impl Dataset {
             grid_json: grid.resolved_json(),
             id: None,
             _inuse: inuse,
+            written_runs: Default::default(),
         };
         let lock = ds.lock()?;
         let grid_path = dir.join("grid.yaml");
@@ -712,7 +739,7 @@ impl Dataset {
         kv.extend(extra);
         let b = WriterProperties::builder()
             .set_compression(Compression::ZSTD(
-                ZstdLevel::try_new(3).expect("valid level"),
+                ZstdLevel::try_new(ZSTD_LEVEL).expect("valid level"),
             ))
             .set_key_value_metadata(Some(kv));
         if table == "test_returns" || table == "train_curves" {
@@ -720,10 +747,17 @@ impl Dataset {
             // zstd shrinks those as much as a dictionary does, and the dictionary's hash
             // per value was most of the writer's CPU, which the trainers pay for when
             // every core trains.
-            b.set_dictionary_enabled(false)
+            // Nor do min/max statistics of the per-episode columns and the test model's
+            // physics help a reader: every part spans all episodes, lengths and models, so
+            // no filter on them can skip a part. Run id, axes and model index keep theirs.
+            let mut b = b
+                .set_dictionary_enabled(false)
                 .set_column_dictionary_enabled(ColumnPath::from("return"), true)
-                .set_column_dictionary_enabled(ColumnPath::from("length"), true)
-                .build()
+                .set_column_dictionary_enabled(ColumnPath::from("length"), true);
+            for c in UNPRUNABLE {
+                b = b.set_column_statistics_enabled(ColumnPath::from(c), EnabledStatistics::None);
+            }
+            b.build()
         } else {
             b.build()
         }
@@ -762,11 +796,17 @@ impl Dataset {
         let _lock = self.lock()?;
         self.check_identity()?;
         let done = self.committed()?;
-        let fresh: Vec<RunRecord> = recs
-            .iter()
-            .filter(|r| !done.contains_key(&r.run_id))
-            .cloned()
-            .collect();
+        // Cloned only when some are already committed (by a process racing this one).
+        let fresh: std::borrow::Cow<[RunRecord]> =
+            if recs.iter().any(|r| done.contains_key(&r.run_id)) {
+                recs.iter()
+                    .filter(|r| !done.contains_key(&r.run_id))
+                    .cloned()
+                    .collect::<Vec<_>>()
+                    .into()
+            } else {
+                recs.into()
+            };
         if fresh.is_empty() {
             return Ok(0);
         }
@@ -819,6 +859,12 @@ impl Dataset {
                 .with_context(|| format!("cannot rename into {}", to.display()))?;
             fsync_dir(&self.dir.join(table))?;
         }
+        let runs_rows = batches
+            .iter()
+            .find(|(t, _)| *t == "runs")
+            .map(|(_, b)| b.clone())
+            .expect("a part has runs");
+        let runs_file = files["runs"].clone();
         let entry = ManifestEntry {
             part: part.clone(),
             run_ids: fresh.iter().map(|r| r.run_id).collect(),
@@ -834,6 +880,10 @@ impl Dataset {
             &json,
         )?;
         fsync_dir(&self.dir.join("manifest"))?;
+        self.written_runs
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(part, (runs_file, runs_rows));
         Ok(fresh.len())
     }
 
@@ -867,7 +917,14 @@ impl Dataset {
         let props = self.props_with("runs", extra);
         let mut w =
             ArrowWriter::try_new(f, schema::runs_schema(), Some(props)).with_context(full)?;
+        let written = self.written_runs.lock().unwrap_or_else(|e| e.into_inner());
         for e in &entries {
+            if let Some((file, rows)) = written.get(&e.part) {
+                if e.files.get("runs") == Some(file) {
+                    w.write(rows).with_context(full)?;
+                    continue;
+                }
+            }
             let p = self.dir.join("runs").join(format!("{}.parquet", e.part));
             let file = File::open(&p).with_context(|| format!("cannot read {}", p.display()))?;
             let reader = ParquetRecordBatchReaderBuilder::try_new(file)

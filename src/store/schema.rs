@@ -8,10 +8,8 @@
 
 use crate::grid::{Grid, Kind, Value};
 use crate::record::RunRecord;
-use arrow_array::builder::{
-    BooleanBuilder, Float64Builder, StringBuilder, UInt32Builder, UInt64Builder,
-};
-use arrow_array::{ArrayRef, RecordBatch};
+use arrow_array::builder::{BooleanBuilder, StringBuilder};
+use arrow_array::{ArrayRef, Float64Array, RecordBatch, UInt32Array, UInt64Array};
 use arrow_schema::{DataType, Field, Schema, SchemaRef};
 use std::sync::Arc;
 
@@ -97,21 +95,23 @@ pub fn policy_batch(grid: &Grid, recs: &[RunRecord]) -> Option<RecordBatch> {
     if recs.iter().all(|r| r.policy.is_empty()) {
         return None;
     }
-    let mut run_id = UInt64Builder::new();
-    let mut axes = AxisCols::new(grid);
-    let (mut state, mut p) = (UInt32Builder::new(), Float64Builder::new());
+    let rows = recs.iter().map(|r| r.policy.len()).sum();
+    let mut run_id = Vec::with_capacity(rows);
+    let mut axes = AxisCols::new(grid, rows);
+    let (mut state, mut p) = (Vec::with_capacity(rows), Vec::with_capacity(rows));
     for r in recs {
         let n = r.policy.len();
-        run_id.append_value_n(r.run_id, n);
+        repeat(&mut run_id, r.run_id, n);
         axes.append(r, n);
-        for (s, &v) in r.policy.iter().enumerate() {
-            state.append_value(s as u32);
-            p.append_value(v);
-        }
+        state.extend(0..n as u32);
+        p.extend_from_slice(&r.policy);
     }
-    let mut cols: Vec<ArrayRef> = vec![Arc::new(run_id.finish())];
+    let mut cols: Vec<ArrayRef> = vec![Arc::new(UInt64Array::from(run_id))];
     cols.extend(axes.finish());
-    cols.extend([Arc::new(state.finish()) as ArrayRef, Arc::new(p.finish())]);
+    cols.extend([
+        Arc::new(UInt32Array::from(state)) as ArrayRef,
+        Arc::new(Float64Array::from(p)),
+    ]);
     Some(RecordBatch::try_new(policy_schema(grid), cols).expect("schema matches"))
 }
 
@@ -163,30 +163,39 @@ pub fn runs_schema() -> SchemaRef {
     ]))
 }
 
-/// Builders for the axis columns, appended once per row.
+/// `n` more copies of `x`. The batches below fill plain vectors sized once to the part's
+/// rows and hand them to Arrow without a copy: through per-value builders (growing, with a
+/// null bitmap none of these non-null columns needs) the batches were a quarter of the
+/// writer's CPU, which on a machine whose every core trains is taken from training.
+fn repeat<T: Copy>(v: &mut Vec<T>, x: T, n: usize) {
+    v.resize(v.len() + n, x);
+}
+
+/// The axis columns, `n` rows per record.
 struct AxisCols {
     cols: Vec<AxisCol>,
 }
 
 enum AxisCol {
-    F64(Float64Builder),
-    U32(UInt32Builder),
-    U64(UInt64Builder),
+    F64(Vec<f64>),
+    U32(Vec<u32>),
+    U64(Vec<u64>),
     Bool(BooleanBuilder),
     Str(StringBuilder),
 }
 
 impl AxisCols {
-    fn new(grid: &Grid) -> Self {
+    /// Columns with room for `rows` rows.
+    fn new(grid: &Grid, rows: usize) -> Self {
         let cols = grid
             .axis_names()
             .iter()
             .zip(grid.axis_kinds())
             .map(|(n, k)| match axis_type(n, k) {
-                DataType::Float64 => AxisCol::F64(Float64Builder::new()),
-                DataType::UInt32 => AxisCol::U32(UInt32Builder::new()),
-                DataType::UInt64 => AxisCol::U64(UInt64Builder::new()),
-                DataType::Boolean => AxisCol::Bool(BooleanBuilder::new()),
+                DataType::Float64 => AxisCol::F64(Vec::with_capacity(rows)),
+                DataType::UInt32 => AxisCol::U32(Vec::with_capacity(rows)),
+                DataType::UInt64 => AxisCol::U64(Vec::with_capacity(rows)),
+                DataType::Boolean => AxisCol::Bool(BooleanBuilder::with_capacity(rows)),
                 _ => AxisCol::Str(StringBuilder::new()),
             })
             .collect();
@@ -197,10 +206,10 @@ impl AxisCols {
     fn append(&mut self, r: &RunRecord, n: usize) {
         for (c, v) in self.cols.iter_mut().zip(&r.axis_values) {
             match (c, v) {
-                (AxisCol::U64(b), _) => b.append_value_n(r.config.seed, n),
-                (AxisCol::F64(b), Value::F64(x)) => b.append_value_n(*x, n),
-                (AxisCol::F64(b), Value::U32(x)) => b.append_value_n(*x as f64, n),
-                (AxisCol::U32(b), Value::U32(x)) => b.append_value_n(*x, n),
+                (AxisCol::U64(b), _) => repeat(b, r.config.seed, n),
+                (AxisCol::F64(b), Value::F64(x)) => repeat(b, *x, n),
+                (AxisCol::F64(b), Value::U32(x)) => repeat(b, *x as f64, n),
+                (AxisCol::U32(b), Value::U32(x)) => repeat(b, *x, n),
                 (AxisCol::Bool(b), Value::Bool(x)) => b.append_n(n, *x),
                 (AxisCol::Str(b), Value::Str(s)) => {
                     for _ in 0..n {
@@ -217,9 +226,9 @@ impl AxisCols {
             .into_iter()
             .map(|c| -> ArrayRef {
                 match c {
-                    AxisCol::F64(mut b) => Arc::new(b.finish()),
-                    AxisCol::U32(mut b) => Arc::new(b.finish()),
-                    AxisCol::U64(mut b) => Arc::new(b.finish()),
+                    AxisCol::F64(v) => Arc::new(Float64Array::from(v)),
+                    AxisCol::U32(v) => Arc::new(UInt32Array::from(v)),
+                    AxisCol::U64(v) => Arc::new(UInt64Array::from(v)),
                     AxisCol::Bool(mut b) => Arc::new(b.finish()),
                     AxisCol::Str(mut b) => Arc::new(b.finish()),
                 }
@@ -228,98 +237,101 @@ impl AxisCols {
     }
 }
 
-/// Episode index, return and length columns of one run's episodes.
-fn append_episodes(
-    lens: &[u32],
-    rets: &[f64],
-    ep: &mut UInt32Builder,
-    ret: &mut Float64Builder,
-    len: &mut UInt32Builder,
-) {
-    for (e, (&l, &r)) in lens.iter().zip(rets).enumerate() {
-        ep.append_value(e as u32);
-        ret.append_value(r);
-        len.append_value(l);
+/// Episode index, return and length columns, one row per episode.
+#[derive(Default)]
+struct Episodes {
+    ep: Vec<u32>,
+    ret: Vec<f64>,
+    len: Vec<u32>,
+}
+
+impl Episodes {
+    fn with_capacity(rows: usize) -> Self {
+        Episodes {
+            ep: Vec::with_capacity(rows),
+            ret: Vec::with_capacity(rows),
+            len: Vec::with_capacity(rows),
+        }
+    }
+
+    fn append(&mut self, lens: &[u32], rets: &[f64]) {
+        debug_assert_eq!(lens.len(), rets.len());
+        self.ep.extend(0..lens.len() as u32);
+        self.ret.extend_from_slice(rets);
+        self.len.extend_from_slice(lens);
+    }
+
+    fn finish(self) -> [ArrayRef; 3] {
+        [
+            Arc::new(UInt32Array::from(self.ep)),
+            Arc::new(Float64Array::from(self.ret)),
+            Arc::new(UInt32Array::from(self.len)),
+        ]
     }
 }
 
 /// Rows of `test_returns` for these records.
 pub fn test_returns_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
-    let mut run_id = UInt64Builder::new();
-    let mut axes = AxisCols::new(grid);
-    let (mut model, mut ep, mut len) = (
-        UInt32Builder::new(),
-        UInt32Builder::new(),
-        UInt32Builder::new(),
-    );
-    let mut ml = Float64Builder::new();
-    let mut mp = Float64Builder::new();
-    let mut mc = Float64Builder::new();
-    let mut mf = Float64Builder::new();
+    let rows: usize = recs
+        .iter()
+        .flat_map(|r| r.test_lengths.iter().map(|l| l.len()))
+        .sum();
+    let conv = has_convention(grid);
+    let mut run_id = Vec::with_capacity(rows);
+    let mut axes = AxisCols::new(grid, rows);
+    let mut model = Vec::with_capacity(rows);
+    let mut phys_cols: [Vec<f64>; 4] = std::array::from_fn(|_| Vec::with_capacity(rows));
     let mut mconv = StringBuilder::new();
-    let mut ret = Float64Builder::new();
+    let mut eps = Episodes::with_capacity(rows);
     for r in recs {
         for (m, (lens, rets)) in r.test_lengths.iter().zip(&r.test_returns).enumerate() {
             let n = lens.len();
             let phys = &r.config.test_models[m];
-            run_id.append_value_n(r.run_id, n);
+            repeat(&mut run_id, r.run_id, n);
             axes.append(r, n);
-            model.append_value_n(m as u32, n);
-            ml.append_value_n(phys.length, n);
-            mp.append_value_n(phys.masspole, n);
-            mc.append_value_n(phys.masscart, n);
-            mf.append_value_n(phys.force_mag, n);
-            for _ in 0..n {
-                mconv.append_value(phys.convention.as_str());
+            repeat(&mut model, m as u32, n);
+            let values = [phys.length, phys.masspole, phys.masscart, phys.force_mag];
+            for (c, v) in phys_cols.iter_mut().zip(values) {
+                repeat(c, v, n);
             }
-            append_episodes(lens, rets, &mut ep, &mut ret, &mut len);
+            if conv {
+                for _ in 0..n {
+                    mconv.append_value(phys.convention.as_str());
+                }
+            }
+            eps.append(lens, rets);
         }
     }
-    let mut cols: Vec<ArrayRef> = vec![Arc::new(run_id.finish())];
+    let mut cols: Vec<ArrayRef> = vec![Arc::new(UInt64Array::from(run_id))];
     cols.extend(axes.finish());
-    cols.extend([
-        Arc::new(model.finish()) as ArrayRef,
-        Arc::new(ml.finish()),
-        Arc::new(mp.finish()),
-        Arc::new(mc.finish()),
-        Arc::new(mf.finish()),
-    ]);
-    if has_convention(grid) {
+    cols.push(Arc::new(UInt32Array::from(model)));
+    cols.extend(
+        phys_cols
+            .into_iter()
+            .map(|c| Arc::new(Float64Array::from(c)) as ArrayRef),
+    );
+    if conv {
         cols.push(Arc::new(mconv.finish()));
     }
-    cols.extend([
-        Arc::new(ep.finish()) as ArrayRef,
-        Arc::new(ret.finish()),
-        Arc::new(len.finish()),
-    ]);
+    cols.extend(eps.finish());
     RecordBatch::try_new(test_returns_schema(grid), cols).expect("schema matches")
 }
 
 /// Rows of `train_curves` for these records.
 pub fn train_curves_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
-    let mut run_id = UInt64Builder::new();
-    let mut axes = AxisCols::new(grid);
-    let (mut ep, mut len) = (UInt32Builder::new(), UInt32Builder::new());
-    let mut ret = Float64Builder::new();
+    let rows = recs.iter().map(|r| r.train_lengths.len()).sum();
+    let mut run_id = Vec::with_capacity(rows);
+    let mut axes = AxisCols::new(grid, rows);
+    let mut eps = Episodes::with_capacity(rows);
     for r in recs {
         let n = r.train_lengths.len();
-        run_id.append_value_n(r.run_id, n);
+        repeat(&mut run_id, r.run_id, n);
         axes.append(r, n);
-        append_episodes(
-            &r.train_lengths,
-            &r.train_returns,
-            &mut ep,
-            &mut ret,
-            &mut len,
-        );
+        eps.append(&r.train_lengths, &r.train_returns);
     }
-    let mut cols: Vec<ArrayRef> = vec![Arc::new(run_id.finish())];
+    let mut cols: Vec<ArrayRef> = vec![Arc::new(UInt64Array::from(run_id))];
     cols.extend(axes.finish());
-    cols.extend([
-        Arc::new(ep.finish()) as ArrayRef,
-        Arc::new(ret.finish()),
-        Arc::new(len.finish()),
-    ]);
+    cols.extend(eps.finish());
     RecordBatch::try_new(train_curves_schema(grid), cols).expect("schema matches")
 }
 
