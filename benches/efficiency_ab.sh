@@ -11,8 +11,8 @@
 # Prints one line per round and binary (binary, 1-thread s, 2-thread s), then the summary,
 # all on stdout. Measures, never judges.
 set -euo pipefail
-if [[ $# -lt 2 || ! "$1" =~ ^[1-9][0-9]*$ ]]; then
-    echo "usage: $0 ROUNDS BIN [BIN...]  (ROUNDS a whole number ≥ 1)" >&2
+if [[ $# -lt 2 || ! "$1" =~ ^[1-9][0-9]{0,2}$ ]]; then
+    echo "usage: $0 ROUNDS BIN [BIN...]  (ROUNDS a whole number 1..999)" >&2
     exit 2
 fi
 rounds="$1"
@@ -28,7 +28,13 @@ for r in $(seq 1 "$rounds"); do
         rm -rf "$tmp/d1" "$tmp/d2"
         "$b" run --out "$tmp/d1" --threads 1 2> "$tmp/e1"
         "$b" run --out "$tmp/d2" --threads 2 2> "$tmp/e2"
-        echo "$b $(sweep_s "$tmp/e1") $(sweep_s "$tmp/e2")" | tee -a "$tmp/runs"
+        t1="$(sweep_s "$tmp/e1" || true)" t2="$(sweep_s "$tmp/e2" || true)"
+        if [[ -z "$t1" || -z "$t2" ]]; then
+            echo "[efficiency_ab] $b printed no rsem run summary; its stderr:" >&2
+            cat "$tmp/e1" "$tmp/e2" >&2
+            exit 1
+        fi
+        echo "$b $t1 $t2" | tee -a "$tmp/runs"
     done
 done
 python3 -c '

@@ -15,6 +15,8 @@
 //! `expected.json` (computed with numpy by the generator) and, for one group,
 //! against a σ-quantile computed here from the raw Parquet rows.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -743,27 +745,17 @@ fn reads_a_dataset_written_by_the_store() {
                     .map(|m| (0..30).map(|e| fake_len(id, m, e)).collect())
                     .collect()
             };
-            RunRecord {
-                run_id: id,
-                axis_values: spec.axis_values.clone(),
-                status: if diverged {
-                    Status::Diverged
-                } else {
-                    Status::Ok
-                },
-                train_lengths: train.clone(),
-                train_returns: train.iter().map(|&l| l as f64).collect(),
-                test_returns: test
-                    .iter()
-                    .map(|m| m.iter().map(|&l| l as f64).collect())
-                    .collect(),
-                test_lengths: test,
-                policy: Vec::new(),
-                config: spec.config,
-                train_env_steps: 0,
-                test_env_steps: 0,
-                wall_s: 0.0,
-            }
+            let status = if diverged {
+                Status::Diverged
+            } else {
+                Status::Ok
+            };
+            let train_returns = train.iter().map(|&l| l as f64).collect();
+            let test_returns = test
+                .iter()
+                .map(|m| m.iter().map(|&l| l as f64).collect())
+                .collect();
+            common::record(spec, status, (train, train_returns), (test, test_returns))
         })
         .collect();
     assert_eq!(recs.len(), 18);

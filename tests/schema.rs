@@ -2,6 +2,8 @@
 //! name, type or order is a change of the dataset contract and must be deliberate.
 //! Regenerate with `RSEM_BLESS=1 cargo test --release --test schema`.
 
+mod common;
+
 use rsem::grid::Grid;
 use rsem::store::schema::{policy_schema, runs_schema, test_returns_schema, train_curves_schema};
 
@@ -82,52 +84,27 @@ fn fake_records(grid: &Grid) -> Vec<rsem::record::RunRecord> {
                     .map(|m| (0..7 + m).map(|e| len(m, e)).collect())
                     .collect()
             };
-            rsem::record::RunRecord {
-                run_id: id,
-                axis_values: spec.axis_values.clone(),
-                status: if diverged {
-                    rsem::config::Status::Diverged
-                } else {
-                    rsem::config::Status::Ok
-                },
-                train_returns: train.iter().map(|&l| l as f64 + 0.25).collect(),
-                train_lengths: train,
-                test_returns: test
-                    .iter()
-                    .map(|m| m.iter().map(|&l| l as f64 * 0.5).collect())
-                    .collect(),
-                test_lengths: test,
-                policy: Vec::new(),
-                config: spec.config,
-                train_env_steps: 0,
-                test_env_steps: 0,
-                wall_s: 0.0,
-            }
+            let status = if diverged {
+                rsem::config::Status::Diverged
+            } else {
+                rsem::config::Status::Ok
+            };
+            let train_returns = train.iter().map(|&l| l as f64 + 0.25).collect();
+            let test_returns = test
+                .iter()
+                .map(|m| m.iter().map(|&l| l as f64 * 0.5).collect())
+                .collect();
+            common::record(spec, status, (train, train_returns), (test, test_returns))
         })
         .collect()
 }
 
-/// The value of `col` at `row` as text, whatever the column's type.
+/// The value of `col` at `row` as text ([`common::cell`]: floats as `{:?}`).
 fn cell(b: &arrow_array::RecordBatch, col: &str, row: usize) -> String {
     let a = b
         .column_by_name(col)
         .unwrap_or_else(|| panic!("no column {col}"));
-    arrow_cast_free(a.as_ref(), row)
-}
-
-fn arrow_cast_free(a: &dyn arrow_array::Array, row: usize) -> String {
-    use arrow_array::cast::AsArray;
-    use arrow_array::types::{Float64Type, UInt32Type, UInt64Type};
-    use arrow_schema::DataType;
-    assert!(a.is_valid(row), "nulls are never written");
-    match a.data_type() {
-        DataType::Float64 => a.as_primitive::<Float64Type>().value(row).to_string(),
-        DataType::UInt32 => a.as_primitive::<UInt32Type>().value(row).to_string(),
-        DataType::UInt64 => a.as_primitive::<UInt64Type>().value(row).to_string(),
-        DataType::Boolean => a.as_boolean().value(row).to_string(),
-        DataType::Utf8 => a.as_string::<i32>().value(row).to_string(),
-        t => panic!("unexpected type {t}"),
-    }
+    common::cell(a.as_ref(), row)
 }
 
 /// Every row of `test_returns` and `train_curves` is one episode of one record, in record
@@ -157,7 +134,7 @@ fn batches_hold_every_episode_with_its_run_axes_and_model() {
         let axis_text =
             |r: &rsem::record::RunRecord, k: usize| match (&names[k][..], &r.axis_values[k]) {
                 ("seed", _) => r.config.seed.to_string(),
-                (_, Value::F64(x)) => x.to_string(),
+                (_, Value::F64(x)) => format!("{x:?}"),
                 (_, Value::U32(x)) => x.to_string(),
                 (_, Value::Bool(x)) => x.to_string(),
                 (_, Value::Str(s)) => s.clone(),
@@ -173,7 +150,7 @@ fn batches_hold_every_episode_with_its_run_axes_and_model() {
                 }
                 assert_eq!(cell(&c, "episode", cr), e.to_string());
                 assert_eq!(cell(&c, "length", cr), r.train_lengths[e].to_string());
-                assert_eq!(cell(&c, "return", cr), r.train_returns[e].to_string());
+                assert_eq!(cell(&c, "return", cr), format!("{:?}", r.train_returns[e]));
                 cr += 1;
             }
             for (m, lens) in r.test_lengths.iter().enumerate() {
@@ -184,16 +161,28 @@ fn batches_hold_every_episode_with_its_run_axes_and_model() {
                         assert_eq!(cell(&t, n, tr), axis_text(r, k), "{} axis {n}", grid.name);
                     }
                     assert_eq!(cell(&t, "model", tr), m.to_string());
-                    assert_eq!(cell(&t, "model_length", tr), phys.length.to_string());
-                    assert_eq!(cell(&t, "model_masspole", tr), phys.masspole.to_string());
-                    assert_eq!(cell(&t, "model_masscart", tr), phys.masscart.to_string());
-                    assert_eq!(cell(&t, "model_force_mag", tr), phys.force_mag.to_string());
+                    assert_eq!(cell(&t, "model_length", tr), format!("{:?}", phys.length));
+                    assert_eq!(
+                        cell(&t, "model_masspole", tr),
+                        format!("{:?}", phys.masspole)
+                    );
+                    assert_eq!(
+                        cell(&t, "model_masscart", tr),
+                        format!("{:?}", phys.masscart)
+                    );
+                    assert_eq!(
+                        cell(&t, "model_force_mag", tr),
+                        format!("{:?}", phys.force_mag)
+                    );
                     if let Some(col) = t.column_by_name("model_convention") {
-                        assert_eq!(arrow_cast_free(col.as_ref(), tr), phys.convention.as_str());
+                        assert_eq!(common::cell(col.as_ref(), tr), phys.convention.as_str());
                     }
                     assert_eq!(cell(&t, "test_episode", tr), e.to_string());
                     assert_eq!(cell(&t, "length", tr), l.to_string());
-                    assert_eq!(cell(&t, "return", tr), r.test_returns[m][e].to_string());
+                    assert_eq!(
+                        cell(&t, "return", tr),
+                        format!("{:?}", r.test_returns[m][e])
+                    );
                     tr += 1;
                 }
             }

@@ -111,3 +111,27 @@ pub fn assert_same_dataset(a: &Path, b: &Path) {
         );
     }
 }
+
+/// A record of `spec` with these episodes and no policy, steps or wall time (for tests
+/// that write or read datasets without training).
+pub fn record(
+    spec: rsem::grid::RunSpec,
+    status: rsem::config::Status,
+    train: (Vec<u32>, Vec<f64>),
+    test: (Vec<Vec<u32>>, Vec<Vec<f64>>),
+) -> rsem::record::RunRecord {
+    rsem::record::RunRecord {
+        run_id: spec.run_id,
+        axis_values: spec.axis_values,
+        config: spec.config,
+        status,
+        train_lengths: train.0,
+        train_returns: train.1,
+        test_lengths: test.0,
+        test_returns: test.1,
+        policy: Vec::new(),
+        train_env_steps: 0,
+        test_env_steps: 0,
+        wall_s: 0.0,
+    }
+}
