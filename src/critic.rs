@@ -44,12 +44,17 @@
 //!
 //! **Cost** per step of the sample, for hidden width H (adds and multiplies counted
 //! alike): [`values`] ≈ 10H flops (8H for the pre-activations, 2H for the output);
-//! one [`loss_grad`] ≈ 22H (10H forward, 12H backward). Per EM iteration the critic
-//! costs ≈ (10 + 22·critic_steps)·H_c flops per step, against ≈ 23H per step per policy
-//! gradient step (the first of which reuses the rollout's forward pass, ≈ 15H): with the
-//! defaults (H_c = H = 16, one critic step, K = 1) about twice the policy's M-step, i.e.
-//! the M-step's share of an iteration roughly triples; the rollout and physics are
-//! unchanged.
+//! one [`loss_grad`] ≈ 30H (10H forward, 8H for the pre-activations again, 12H backward).
+//! Per EM iteration the trainer computes the baseline's values once and the critic's first
+//! step takes them ([`loss_grad_given`]), so with the defaults (H_c = H = 16, one critic
+//! step) the critic costs ≈ 30H per step of one agent. The policy's work is vectorised
+//! across the 16 agents of a pack; the critic's runs per agent (its lane's sample ends on
+//! that lane's own clock), vectorised along the units, and for V along the steps: V is a
+//! chain of H dependent adds in the pinned order, so one step at a time would wait on add
+//! latency; [`values_block`] runs 16 steps' chains side by side, each in that order.
+//!
+//! Measured (paper-critic grid against the code before blocks and reuse, 1 thread, user
+//! CPU time, medians of 6 alternating runs on a 2-core Xeon): 6.08 s → 4.23 s.
 
 use crate::config::RunConfig;
 use crate::optim::Optimizer;
@@ -173,6 +178,27 @@ pub fn loss_grad<T: Real>(
     }
 }
 
+/// [`loss_grad`] when V_φ(s_t) of these parameters on this sample is already known:
+/// `v` must be what [`values`] wrote for (`p`, `obs`). The trainer computes those values
+/// for the baseline just before the critic's first step on the same φ, so that step need
+/// not compute them again; the result has the same bits as [`loss_grad`] (the values are
+/// the same bits, and everything after them is the same code).
+#[inline(always)]
+pub fn loss_grad_given<T: Real>(
+    lay: CriticLayout,
+    p: &[[T; 1]],
+    obs: &[[T; 4]],
+    targets: &[T],
+    v: &[T],
+    grad: &mut [[T; 1]],
+) -> T {
+    if lay.hidden == 16 {
+        loss_grad_fixed_from::<T, 16>(lay, p, obs, targets, Some(&v[..obs.len()]), grad)
+    } else {
+        loss_grad_generic(lay, p, obs, targets, grad)
+    }
+}
+
 /// `steps` optimiser steps descending [`loss_grad`] on one fixed sample, each at step size
 /// `lr` (the trainer passes the iteration's critic step size; the optimiser's own bias
 /// correction counts these steps). `scratch` is the gradient buffer (`lay.n_params()`).
@@ -245,10 +271,11 @@ pub fn values_generic<T: Real>(lay: CriticLayout, p: &[[T; 1]], obs: &[[T; 4]], 
 }
 
 /// [`values`] for a hidden width known at compile time (parameters in registers); the
-/// same operations in the same order as [`values_generic`].
+/// same operations in the same order as [`values_generic`]. Whole blocks of [`BLOCK`]
+/// steps go through [`values_block`] (vectorised along the steps), the rest one step at a
+/// time (vectorised along the units); both give every step the bits of the generic path.
 #[doc(hidden)]
 #[inline(always)]
-#[allow(clippy::needless_range_loop)]
 pub fn values_fixed<T: Real, const H: usize>(
     lay: CriticLayout,
     p: &[[T; 1]],
@@ -259,15 +286,58 @@ pub fn values_fixed<T: Real, const H: usize>(
     let (w1, b1, w2, b2) = load_fixed::<T, H>(lay, p);
     let n = obs.len();
     let out = &mut out[..n];
-    for t in 0..n {
-        let o = obs[t];
-        let pre = pre_fixed(&w1, &b1, &o);
-        let mut v = b2;
-        for j in 0..H {
-            v += w2[j] * pre[j].max(T::ZERO);
-        }
-        out[t] = v;
+    let mut blocks = obs.chunks_exact(BLOCK);
+    let mut outs = out.chunks_exact_mut(BLOCK);
+    for (ob, vb) in (&mut blocks).zip(&mut outs) {
+        vb.copy_from_slice(&values_block(&w1, &b1, &w2, b2, ob));
     }
+    for (o, v) in blocks.remainder().iter().zip(outs.into_remainder()) {
+        *v = value_one(&w2, b2, &pre_fixed(&w1, &b1, o));
+    }
+}
+
+/// Steps per block of [`values_block`]: one AVX-512 vector of f32, two of AVX2, four of
+/// SSE2 or NEON.
+const BLOCK: usize = 16;
+
+/// V at [`BLOCK`] consecutive states, vectorised along the steps. Why not along the units
+/// as [`pre_fixed`] is: V = (…(b₂ + w₂[0]h₀) + …) + w₂[H−1]h_{H−1} is a chain of H
+/// dependent adds per step in that order (the order the bits are pinned to), so one step
+/// at a time waits ≈ 4H cycles on add latency; across steps each lane runs its own chain
+/// in the same order and the block's chains overlap. Each lane executes exactly the
+/// operations of [`values_generic`] for its step, so the bits are the same.
+#[inline(always)]
+fn values_block<T: Real, const H: usize>(
+    w1: &[[T; H]; 4],
+    b1: &[T; H],
+    w2: &[T; H],
+    b2: T,
+    obs: &[[T; 4]],
+) -> [T; BLOCK] {
+    let obs = &obs[..BLOCK];
+    let s: [[T; BLOCK]; 4] = std::array::from_fn(|i| std::array::from_fn(|t| obs[t][i]));
+    let mut v = [b2; BLOCK];
+    for j in 0..H {
+        for t in 0..BLOCK {
+            let mut a = b1[j];
+            a += w1[0][j] * s[0][t];
+            a += w1[1][j] * s[1][t];
+            a += w1[2][j] * s[2][t];
+            a += w1[3][j] * s[3][t];
+            v[t] += w2[j] * a.max(T::ZERO);
+        }
+    }
+    v
+}
+
+/// V at one state from its pre-activations, in the pinned order.
+#[inline(always)]
+fn value_one<T: Real, const H: usize>(w2: &[T; H], b2: T, pre: &[T; H]) -> T {
+    let mut v = b2;
+    for j in 0..H {
+        v += w2[j] * pre[j].max(T::ZERO);
+    }
+    v
 }
 
 /// The parameters unit-major in fixed arrays: `w1[i][j]`, `b1[j]`, `w2[j]`, `b2`.
@@ -379,10 +449,11 @@ pub fn loss_grad_generic<T: Real>(
 
 /// [`loss_grad`] for a hidden width known at compile time: parameters and gradient
 /// accumulators live in registers for the whole sample. The same operations in the same
-/// order per parameter and step as [`loss_grad_generic`].
+/// order per parameter and step as [`loss_grad_generic`]: V of whole blocks of steps comes
+/// from [`values_block`] (the same bits as one step at a time), and the backward pass runs
+/// step by step, vectorised along the units, accumulating over t in order.
 #[doc(hidden)]
 #[inline(always)]
-#[allow(clippy::needless_range_loop)]
 pub fn loss_grad_fixed<T: Real, const H: usize>(
     lay: CriticLayout,
     p: &[[T; 1]],
@@ -390,48 +461,101 @@ pub fn loss_grad_fixed<T: Real, const H: usize>(
     targets: &[T],
     grad: &mut [[T; 1]],
 ) -> T {
+    loss_grad_fixed_from::<T, H>(lay, p, obs, targets, None, grad)
+}
+
+/// [`loss_grad_fixed`], taking V from `given` (V_φ(s_t) of these parameters, see
+/// [`loss_grad_given`]) instead of computing it, when there is one.
+#[inline(always)]
+fn loss_grad_fixed_from<T: Real, const H: usize>(
+    lay: CriticLayout,
+    p: &[[T; 1]],
+    obs: &[[T; 4]],
+    targets: &[T],
+    given: Option<&[T]>,
+    grad: &mut [[T; 1]],
+) -> T {
     assert_eq!(lay.hidden, H);
     let n = obs.len();
     let targets = &targets[..n];
-    let inv_n = inv_len::<T>(n);
     let (w1, b1, w2, b2) = load_fixed::<T, H>(lay, p);
-    let mut gw1 = [[T::ZERO; H]; 4];
-    let (mut gb1, mut gw2, mut gb2) = ([T::ZERO; H], [T::ZERO; H], T::ZERO);
-    let mut sq = T::ZERO;
-    for t in 0..n {
-        let o = obs[t];
-        let pre = pre_fixed(&w1, &b1, &o);
-        let mut v = b2;
-        for j in 0..H {
-            v += w2[j] * pre[j].max(T::ZERO);
+    let mut acc = GradAcc::<T, H>::new(inv_len::<T>(n));
+    let mut blocks = obs.chunks_exact(BLOCK);
+    let mut ys = targets.chunks_exact(BLOCK);
+    for (b, (ob, yb)) in (&mut blocks).zip(&mut ys).enumerate() {
+        let v = match given {
+            Some(g) => std::array::from_fn(|t| g[b * BLOCK + t]),
+            None => values_block(&w1, &b1, &w2, b2, ob),
+        };
+        for t in 0..BLOCK {
+            acc.step(&w2, &pre_fixed(&w1, &b1, &ob[t]), &ob[t], v[t], yb[t]);
         }
-        let r = v - targets[t];
-        sq += r * r;
-        let e = r * inv_n;
-        gb2 += e;
+    }
+    let rest = n - blocks.remainder().len();
+    for (u, (o, &y)) in blocks.remainder().iter().zip(ys.remainder()).enumerate() {
+        let pre = pre_fixed(&w1, &b1, o);
+        let v = match given {
+            Some(g) => g[rest + u],
+            None => value_one(&w2, b2, &pre),
+        };
+        acc.step(&w2, &pre, o, v, y);
+    }
+    for j in 0..H {
+        for i in 0..4 {
+            grad[lay.w1(j, i)][0] = acc.gw1[i][j];
+        }
+        grad[lay.b1(j)][0] = acc.gb1[j];
+        grad[lay.w2(j)][0] = acc.gw2[j];
+    }
+    grad[lay.b2()][0] = acc.gb2;
+    T::from_f64(0.5) * acc.sq * acc.inv_n
+}
+
+/// The running sums of [`loss_grad_fixed`]: gradient accumulators unit-major
+/// (`gw1[i][j]`) and Σ r².
+struct GradAcc<T, const H: usize> {
+    gw1: [[T; H]; 4],
+    gb1: [T; H],
+    gw2: [T; H],
+    gb2: T,
+    sq: T,
+    inv_n: T,
+}
+
+impl<T: Real, const H: usize> GradAcc<T, H> {
+    #[inline(always)]
+    fn new(inv_n: T) -> Self {
+        GradAcc {
+            gw1: [[T::ZERO; H]; 4],
+            gb1: [T::ZERO; H],
+            gw2: [T::ZERO; H],
+            gb2: T::ZERO,
+            sq: T::ZERO,
+            inv_n,
+        }
+    }
+
+    /// One step's terms (see [`loss_grad_generic`]) added to every accumulator.
+    #[inline(always)]
+    fn step(&mut self, w2: &[T; H], pre: &[T; H], o: &[T; 4], v: T, y: T) {
+        let r = v - y;
+        self.sq += r * r;
+        let e = r * self.inv_n;
+        self.gb2 += e;
         for j in 0..H {
             let a = pre[j];
             let on = a > T::ZERO;
             let hj = if on { a } else { T::ZERO };
-            gw2[j] += e * hj;
+            self.gw2[j] += e * hj;
             let g = e * w2[j];
             let dh = if on { g } else { T::ZERO };
-            gb1[j] += dh;
-            gw1[0][j] += dh * o[0];
-            gw1[1][j] += dh * o[1];
-            gw1[2][j] += dh * o[2];
-            gw1[3][j] += dh * o[3];
+            self.gb1[j] += dh;
+            self.gw1[0][j] += dh * o[0];
+            self.gw1[1][j] += dh * o[1];
+            self.gw1[2][j] += dh * o[2];
+            self.gw1[3][j] += dh * o[3];
         }
     }
-    for j in 0..H {
-        for i in 0..4 {
-            grad[lay.w1(j, i)][0] = gw1[i][j];
-        }
-        grad[lay.b1(j)][0] = gb1[j];
-        grad[lay.w2(j)][0] = gw2[j];
-    }
-    grad[lay.b2()][0] = gb2;
-    T::from_f64(0.5) * sq * inv_n
 }
 
 pub use isa::fit_on;

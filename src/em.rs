@@ -333,7 +333,8 @@ pub fn schedule_at_lr(cfg: &RunConfig, lr: f64, k: usize, taken: u64) -> (f64, u
 /// The critic's part of iteration k of one lane ([`crate::critic`]): `critic_steps`
 /// optimiser steps descending ½·mean_t (V_φ(s_t) − y_t)² on the iteration's sample, each at
 /// the critic's scheduled step size ([`schedule_at_lr`]). Returns whether the loss or a
-/// parameter became non-finite (the run diverged).
+/// parameter became non-finite (the run diverged). `values` are V_φ(s_t) of `p` on `obs`,
+/// as the baseline computed them, and serve the first step ([`critic::loss_grad_given`]).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn critic_m_step<T: Real>(
@@ -343,13 +344,19 @@ fn critic_m_step<T: Real>(
     opt: &mut Optimizer<T, 1>,
     obs: &[[T; 4]],
     targets: &[T],
+    values: &[T],
     grad: &mut [[T; 1]],
     k: usize,
     bcs: &mut BiasCorrections,
 ) -> bool {
     let lr = cfg.effective_critic_lr();
-    for _ in 0..cfg.critic_steps {
-        let loss = critic::loss_grad(clay, p, obs, targets, grad);
+    for s in 0..cfg.critic_steps {
+        // The first step's V_φ(s_t) are the baseline's values (same φ, same sample).
+        let loss = if s == 0 {
+            critic::loss_grad_given(clay, p, obs, targets, values, grad)
+        } else {
+            critic::loss_grad(clay, p, obs, targets, grad)
+        };
         if !loss.is_finite() {
             return true;
         }
@@ -1254,6 +1261,7 @@ fn train_env<const L: usize, E: Env<f32, L>>(
                         &mut la.critic_opt,
                         obs,
                         &y_buf[..steps],
+                        &v_buf[..steps],
                         &mut cgrad_buf,
                         k,
                         &mut bcs,

@@ -28,8 +28,8 @@ mod common;
 
 use rsem::config::{Baseline, RunConfig, Status};
 use rsem::critic::{
-    critic_init, fit, fit_on, init_params, loss_grad, loss_grad_fixed, loss_grad_generic, n_params,
-    to_lane, values, values_fixed, values_generic, CriticLayout,
+    critic_init, fit, fit_on, init_params, loss_grad, loss_grad_fixed, loss_grad_generic,
+    loss_grad_given, n_params, to_lane, values, values_fixed, values_generic, CriticLayout,
 };
 use rsem::em::{train_pack, train_pack_on, Agent, TrainOutcome, LANES};
 use rsem::grid::Grid;
@@ -274,6 +274,53 @@ fn fixed_and_generic_paths_give_identical_bits() {
     let lf = loss_grad_fixed::<f32, 5>(lay, &p, &obs, &y, &mut gf);
     let lg = loss_grad_generic(lay, &p, &obs, &y, &mut gg);
     assert_eq!((lf.to_bits(), bits32(&gf)), (lg.to_bits(), bits32(&gg)));
+}
+
+/// The H = 16 kernels take whole blocks of 16 steps along the steps and the rest one step at
+/// a time: every length around the block boundaries gives the generic path's bits, and
+/// `loss_grad_given` on the values `values` wrote is `loss_grad` bit for bit (what the
+/// trainer relies on when the baseline's values serve the critic's first step), also on a
+/// sample whose states include non-finite and huge values.
+#[test]
+fn block_boundaries_and_given_values_keep_the_bits() {
+    for hidden in [16usize, 5] {
+        let lay = CriticLayout::new(hidden);
+        let p = to_lane::<f32>(&init_params(hidden, &mut rng(70 + hidden as u64)));
+        for n in [0usize, 1, 15, 16, 17, 31, 32, 33, 47, 48, 49, 200] {
+            let (mut obs, y) = sample32(n, 300 + n as u64);
+            if n == 49 {
+                obs[3][1] = f32::NAN;
+                obs[20][0] = f32::INFINITY;
+                obs[33][2] = -3.0e38;
+            }
+            let (mut vd, mut vg) = (vec![0.0f32; n], vec![0.0f32; n]);
+            values(lay, &p, &obs, &mut vd);
+            values_generic(lay, &p, &obs, &mut vg);
+            let vb = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(vb(&vd), vb(&vg), "H={hidden} n={n}: values");
+            let mut g = [
+                vec![[0.0f32]; lay.n_params()],
+                vec![[2.0f32]; lay.n_params()],
+                vec![[3.0f32]; lay.n_params()],
+            ];
+            let l0 = loss_grad(lay, &p, &obs, &y, &mut g[0]);
+            let l1 = loss_grad_generic(lay, &p, &obs, &y, &mut g[1]);
+            let l2 = loss_grad_given(lay, &p, &obs, &y, &vd, &mut g[2]);
+            assert_eq!(
+                (l0.to_bits(), bits32(&g[0])),
+                (l1.to_bits(), bits32(&g[1])),
+                "H={hidden} n={n}: loss_grad vs generic"
+            );
+            assert_eq!(
+                (l2.to_bits(), bits32(&g[2])),
+                (l0.to_bits(), bits32(&g[0])),
+                "H={hidden} n={n}: loss_grad_given vs loss_grad"
+            );
+            if n == 49 {
+                assert!(!l0.is_finite(), "a NaN state makes the loss NaN");
+            }
+        }
+    }
 }
 
 fn adam(np: usize) -> Optimizer<f32, 1> {
