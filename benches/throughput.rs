@@ -10,7 +10,9 @@
 //! - `env_step/lanes=N`: `cartpole::step_batches_on`, N = 1, 16, 256, 4096 lanes
 //!   (256 and 4096 as 16 and 256 batches of 16 lanes);
 //! - `policy/forward`, `policy/forward_backward`: per lane-step, 16 lanes, H = 16;
-//! - `em/iteration_pack16`: 50 EM iterations of a pack of 16 (paper protocol), per env-step;
+//! - `em/iteration_pack16_x50`: 50 EM iterations of a pack of 16 (paper protocol), per
+//!   env-step; `em/iteration_pack16_x50_critic` the same with `baseline: critic` (the cost
+//!   of the critic per env-step, side by side, without the writer or the test runs);
 //! - `agent/paper_protocol`: one agent alone (L = 1) and agents in a pack of 16, train 1000
 //!   + test 500, per agent;
 //! - `sweep/threads=T`: the paper grid (300 runs) via `sweep::train_and_test` on a rayon pool of
@@ -22,7 +24,7 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use rsem::cartpole::{reset_state, step_batches_on, Batch, LanePhysics, Physics};
-use rsem::config::RunConfig;
+use rsem::config::{Baseline, RunConfig};
 use rsem::em::{train_pack, Agent};
 use rsem::evaluate::test_pack;
 use rsem::grid::Grid;
@@ -143,21 +145,27 @@ fn agent_run<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> u64 {
 }
 
 fn em(c: &mut Criterion) {
-    let cfg = RunConfig {
-        train_episodes: 50,
-        ..RunConfig::default()
-    };
     let agents = agents16(16);
-    let steps: u64 = train_pack::<16>(&cfg, &agents)
-        .iter()
-        .map(|o| o.env_steps)
-        .sum();
     let mut g = c.benchmark_group("em");
     g.sample_size(20);
-    g.throughput(Throughput::Elements(steps));
-    g.bench_function("iteration_pack16_x50", |b| {
-        b.iter(|| black_box(train_pack::<16>(&cfg, &agents)))
-    });
+    for (name, baseline) in [
+        ("iteration_pack16_x50", Baseline::None),
+        ("iteration_pack16_x50_critic", Baseline::Critic),
+    ] {
+        let cfg = RunConfig {
+            train_episodes: 50,
+            baseline,
+            ..RunConfig::default()
+        };
+        let steps: u64 = train_pack::<16>(&cfg, &agents)
+            .iter()
+            .map(|o| o.env_steps)
+            .sum();
+        g.throughput(Throughput::Elements(steps));
+        g.bench_function(name, |b| {
+            b.iter(|| black_box(train_pack::<16>(&cfg, &agents)))
+        });
+    }
     g.finish();
 }
 

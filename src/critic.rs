@@ -53,8 +53,8 @@
 //! chain of H dependent adds in the pinned order, so one step at a time would wait on add
 //! latency; [`values_block`] runs 16 steps' chains side by side, each in that order.
 //!
-//! Measured (paper-critic grid against the code before blocks and reuse, 1 thread, user
-//! CPU time, medians of 6 alternating runs on a 2-core Xeon): 6.08 s → 4.23 s.
+//! `cargo bench --bench throughput -- em/` measures a pack's EM iterations with and
+//! without the critic side by side (per env-step).
 
 use crate::config::RunConfig;
 use crate::optim::Optimizer;
@@ -271,9 +271,8 @@ pub fn values_generic<T: Real>(lay: CriticLayout, p: &[[T; 1]], obs: &[[T; 4]], 
 }
 
 /// [`values`] for a hidden width known at compile time (parameters in registers); the
-/// same operations in the same order as [`values_generic`]. Whole blocks of [`BLOCK`]
-/// steps go through [`values_block`] (vectorised along the steps), the rest one step at a
-/// time (vectorised along the units); both give every step the bits of the generic path.
+/// same operations in the same order as [`values_generic`], [`BLOCK`] steps at a time
+/// ([`values_block`], vectorised along the steps).
 #[doc(hidden)]
 #[inline(always)]
 pub fn values_fixed<T: Real, const H: usize>(
@@ -286,13 +285,9 @@ pub fn values_fixed<T: Real, const H: usize>(
     let (w1, b1, w2, b2) = load_fixed::<T, H>(lay, p);
     let n = obs.len();
     let out = &mut out[..n];
-    let mut blocks = obs.chunks_exact(BLOCK);
-    let mut outs = out.chunks_exact_mut(BLOCK);
-    for (ob, vb) in (&mut blocks).zip(&mut outs) {
-        vb.copy_from_slice(&values_block(&w1, &b1, &w2, b2, ob));
-    }
-    for (o, v) in blocks.remainder().iter().zip(outs.into_remainder()) {
-        *v = value_one(&w2, b2, &pre_fixed(&w1, &b1, o));
+    for (ob, vb) in obs.chunks(BLOCK).zip(out.chunks_mut(BLOCK)) {
+        let v = values_block(&w1, &b1, &w2, b2, ob);
+        vb.copy_from_slice(&v[..ob.len()]);
     }
 }
 
@@ -300,7 +295,8 @@ pub fn values_fixed<T: Real, const H: usize>(
 /// SSE2 or NEON.
 const BLOCK: usize = 16;
 
-/// V at [`BLOCK`] consecutive states, vectorised along the steps. Why not along the units
+/// V at up to [`BLOCK`] consecutive states (`obs.len()` of them; a shorter block is padded
+/// with zero states whose values are dropped), vectorised along the steps. Why not along the units
 /// as [`pre_fixed`] is: V = (…(b₂ + w₂[0]h₀) + …) + w₂[H−1]h_{H−1} is a chain of H
 /// dependent adds per step in that order (the order the bits are pinned to), so one step
 /// at a time waits ≈ 4H cycles on add latency; across steps each lane runs its own chain
@@ -314,8 +310,14 @@ fn values_block<T: Real, const H: usize>(
     b2: T,
     obs: &[[T; 4]],
 ) -> [T; BLOCK] {
-    let obs = &obs[..BLOCK];
-    let s: [[T; BLOCK]; 4] = std::array::from_fn(|i| std::array::from_fn(|t| obs[t][i]));
+    let s: [[T; BLOCK]; 4] = if obs.len() == BLOCK {
+        std::array::from_fn(|i| std::array::from_fn(|t| obs[t][i]))
+    } else {
+        // The last, partial block: padding costs less than the rest one step at a time.
+        let mut pad = [[T::ZERO; 4]; BLOCK];
+        pad[..obs.len()].copy_from_slice(obs);
+        std::array::from_fn(|i| std::array::from_fn(|t| pad[t][i]))
+    };
     let mut v = [b2; BLOCK];
     for j in 0..H {
         for t in 0..BLOCK {
@@ -326,16 +328,6 @@ fn values_block<T: Real, const H: usize>(
             a += w1[3][j] * s[3][t];
             v[t] += w2[j] * a.max(T::ZERO);
         }
-    }
-    v
-}
-
-/// V at one state from its pre-activations, in the pinned order.
-#[inline(always)]
-fn value_one<T: Real, const H: usize>(w2: &[T; H], b2: T, pre: &[T; H]) -> T {
-    let mut v = b2;
-    for j in 0..H {
-        v += w2[j] * pre[j].max(T::ZERO);
     }
     v
 }
@@ -449,7 +441,7 @@ pub fn loss_grad_generic<T: Real>(
 
 /// [`loss_grad`] for a hidden width known at compile time: parameters and gradient
 /// accumulators live in registers for the whole sample. The same operations in the same
-/// order per parameter and step as [`loss_grad_generic`]: V of whole blocks of steps comes
+/// order per parameter and step as [`loss_grad_generic`]: V of each block of steps comes
 /// from [`values_block`] (the same bits as one step at a time), and the backward pass runs
 /// step by step, vectorised along the units, accumulating over t in order.
 #[doc(hidden)]
@@ -480,25 +472,14 @@ fn loss_grad_fixed_from<T: Real, const H: usize>(
     let targets = &targets[..n];
     let (w1, b1, w2, b2) = load_fixed::<T, H>(lay, p);
     let mut acc = GradAcc::<T, H>::new(inv_len::<T>(n));
-    let mut blocks = obs.chunks_exact(BLOCK);
-    let mut ys = targets.chunks_exact(BLOCK);
-    for (b, (ob, yb)) in (&mut blocks).zip(&mut ys).enumerate() {
+    for (b, (ob, yb)) in obs.chunks(BLOCK).zip(targets.chunks(BLOCK)).enumerate() {
         let v = match given {
-            Some(g) => std::array::from_fn(|t| g[b * BLOCK + t]),
+            Some(g) => std::array::from_fn(|t| g.get(b * BLOCK + t).copied().unwrap_or(T::ZERO)),
             None => values_block(&w1, &b1, &w2, b2, ob),
         };
-        for t in 0..BLOCK {
-            acc.step(&w2, &pre_fixed(&w1, &b1, &ob[t]), &ob[t], v[t], yb[t]);
+        for (t, (o, &y)) in ob.iter().zip(yb).enumerate() {
+            acc.step(&w2, &pre_fixed(&w1, &b1, o), o, v[t], y);
         }
-    }
-    let rest = n - blocks.remainder().len();
-    for (u, (o, &y)) in blocks.remainder().iter().zip(ys.remainder()).enumerate() {
-        let pre = pre_fixed(&w1, &b1, o);
-        let v = match given {
-            Some(g) => g[rest + u],
-            None => value_one(&w2, b2, &pre),
-        };
-        acc.step(&w2, &pre, o, v, y);
     }
     for j in 0..H {
         for i in 0..4 {

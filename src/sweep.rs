@@ -664,8 +664,9 @@ pub fn parse_commit_runs(v: &str) -> Result<usize> {
 /// arrive: every `commit_runs` runs, or once `since` reaches `commit_every`, or — near the
 /// end — as soon as it holds half of what is still to come (at least a pack's worth). The
 /// last part, encoded after the trainers are done while every core but one waits, is then
-/// a few packs' runs instead of up to `commit_runs` (on the paper grid: 44 runs and up to
-/// 0.2 s of a 1.7 s run); the parts before it shrink geometrically, a few more parts.
+/// a few packs' runs instead of up to `commit_runs` (on the paper grid, 300 runs with the
+/// default 256, it would otherwise be the last 44 runs); the parts before it shrink
+/// geometrically, a few more parts.
 pub fn commit_now(
     held: usize,
     to_come: u64,
