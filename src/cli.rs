@@ -7,7 +7,7 @@
 //! that is not a dataset), 3 `status` found the dataset incomplete, inconsistent or
 //! corrupt, or `diff` found differences, 130 stopped by Ctrl-C (finished runs committed).
 //!
-//! Everything printed on stdout goes through [`say`]: a closed stdout (`| head -1`,
+//! Everything printed on stdout goes through `say`: a closed stdout (`| head -1`,
 //! `> /dev/full`) ends the output quietly instead of panicking.
 
 use crate::env::EnvKind;

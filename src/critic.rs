@@ -9,7 +9,7 @@
 //! public code does for REINFORCE (a learned baseline).
 //!
 //! **Model.** An MLP 4 → H_c (ReLU) → 1, per agent:
-//! V_φ(s) = b₂ + Σ_j w₂[j]·max(0, b₁[j] + Σ_i w₁[j][i]·s_i).
+//! `V_φ(s) = b₂ + Σ_j w₂[j]·max(0, b₁[j] + Σ_i w₁[j][i]·s_i)`.
 //! Flat layout for hidden width H (P = 6H + 1 parameters, see [`CriticLayout`]):
 //! `w1[j][i]` at `4j + i` (j < H, i < 4), `b1[j]` at `4H + j`, `w2[j]` at `5H + j`,
 //! `b2` at `6H` — the policy's layout ([`crate::policy::Layout`]) with one output.
