@@ -7,7 +7,9 @@
 # Builds rsem (release); runs `rsem run` on the paper grid (300 agents × (1000 train + 500
 # test episodes)) with --threads 1 and 2, alternating, ROUNDS times (default 5: one run is
 # ≈ 1 s, so a single pair is noise-dominated), and reads real env-steps/s from each run's
-# summary line; the table uses the median of each thread count;
+# summary line; the table uses the median of each thread count; per round also two
+# 1-thread runs at once and, without Parquet, the fingerprint example alone and two at once
+# (the host's own ceilings for 2-thread efficiency, with and without rsem's writers);
 # runs examples/fingerprint (48 paper-protocol agents in packs of 16 on one thread) for the
 # per-agent train and test times, per-phase throughput, lane occupancy and raw SoA stepping;
 # runs benches/peers/run_peers.sh; then prints a table of ratios (rsem / peer, real env-steps
@@ -58,6 +60,11 @@ print(json.dumps({"peer": "rsem", "what": what, "threads": threads, "round": rnd
                   "lane_occupancy": float(occ.group(1)) / 100 if occ else None}))
 PY
 }
+# record_fp ERRFILE WHAT: the fingerprint example's JSON line, its compute time (train + test)
+# as compute_s, for the current $round.
+record_fp() {
+    grep '^{' "$1" | python3 -c 'import json,sys; d=json.loads(sys.stdin.read()); d.update(peer="rsem", what=sys.argv[1], round=int(sys.argv[2]), compute_s=d["train_s"] + d["test_s"]); print(json.dumps(d))' "$2" "$round" >> "$rsem_jsonl"
+}
 # timed_run WHAT THREADS [GRID]: one `rsem run` into a fresh dataset, recorded as WHAT for
 # the current $round (an RSEM_ISA given before the call reaches rsem).
 timed_run() {
@@ -88,6 +95,17 @@ for round in $(seq 1 "$ROUNDS"); do
     t1=$(date +%s.%N)
     record_run "$tmp/pair-a.err" 1 "$t0" "$t1" "$round" pair_1thread
     record_run "$tmp/pair-b.err" 1 "$t0" "$t1" "$round" pair_1thread
+    # The same ceiling without rsem's writer threads or any Parquet: the fingerprint example
+    # (compute only, 1 thread) alone, then two at once. What this loses is the host's alone.
+    log "fingerprint example (compute only, no Parquet) alone, then two at once, round $round/$ROUNDS"
+    target/release/examples/fingerprint 96 2> "$tmp/fpl.err" > /dev/null
+    record_fp "$tmp/fpl.err" lone_compute
+    target/release/examples/fingerprint 96 2> "$tmp/fpa.err" > /dev/null &
+    pid=$!
+    target/release/examples/fingerprint 96 2> "$tmp/fpb.err" > /dev/null
+    wait "$pid"
+    record_fp "$tmp/fpa.err" pair_compute
+    record_fp "$tmp/fpb.err" pair_compute
     log "rsem run benches/peer-workload.yaml (the JAX peer's 300 agents at beta = 0) --threads 2, round $round/$ROUNDS"
     timed_run peer_workload 2 benches/peer-workload.yaml
     # The instruction-set paths on the paper grid (same bits on each; the default above is
@@ -146,6 +164,13 @@ pairs = [r for r in rsem if r.get("what") == "pair_1thread"]
 ceil = [a["steps_per_s"] / (sum(p["steps_per_s"] for p in pairs if p["round"] == a["round"]) / 2)
         for a in grid_runs(1) if any(p["round"] == a["round"] for p in pairs)]
 ceiling = 1 / statistics.median(ceil) if ceil else None
+# The same without Parquet (fingerprint example): a lone run's compute time / the mean of the
+# two at once, per round, median.
+lone_c = {r["round"]: r["compute_s"] for r in rsem if r.get("what") == "lone_compute"}
+pair_c = [r for r in rsem if r.get("what") == "pair_compute"]
+ceil_c = [lone_c[k] / (sum(p["compute_s"] for p in pair_c if p["round"] == k) / 2)
+          for k in lone_c if sum(p["round"] == k for p in pair_c) == 2]
+ceiling_c = statistics.median(ceil_c) if ceil_c else None
 n = len(grid_runs(1))
 def med(what, key="sweep_s"):
     v = [r[key] for r in rsem if r.get("what") == what]
@@ -171,6 +196,9 @@ rows = [(f"rsem, paper grid, 1 thread (train+test, Parquet written; median of {n
         ("rsem, two independent paper-grid runs on 1 thread each, at once (per run)",
          statistics.median(p["steps_per_s"] for p in pairs) if pairs else float("nan"), "",
          f"hardware ceiling for 2-thread efficiency {ceiling:.1%}; rsem reaches {r2 / (2 * r1) / ceiling:.1%} of it" if ceiling else ""),
+        *([("rsem, compute only (fingerprint example, 96 agents, no Parquet), two 1-thread processes at once (per process)",
+            statistics.median((p["train_env_steps"] + p["test_env_steps"]) / p["compute_s"] for p in pair_c), "",
+            f"compute-only ceiling for 2-thread efficiency {ceiling_c:.1%} (per round {min(ceil_c):.1%}–{max(ceil_c):.1%})")] if ceiling_c else []),
         ("rsem, training only, 1 thread, packs of 16", fp["train_steps_per_s"], "", f"lane occupancy {fp['train_lane_occupancy']:.0%}"),
         ("rsem, test runs only, 1 thread", fp["test_steps_per_s"], "", ""),
         ("rsem, raw SoA stepping, 1024 lanes, 1 thread", fp["raw_env_lane_steps_per_s"], "", "lane-steps/s")]
@@ -215,7 +243,8 @@ goals.append(f"- training lane occupancy, paper grid 2 threads (goal ≥ 95%): {
 if s_avx2:
     goals.append(f"- portable / AVX2 time, paper grid 2 threads (goal ≤ 2.5×): {s_port / s_avx2:.2f}×")
 goals.append(f"- 2-thread efficiency, paper grid (goal ≥ 95%): {r2 / (2 * r1):.1%} (median; per round {per_round[0]:.1%}–{per_round[-1]:.1%})"
-             + (f"; this machine's ceiling (two independent 1-thread runs at once) {ceiling:.1%}" if ceiling else ""))
+             + (f"; this machine's ceiling (two independent 1-thread runs at once) {ceiling:.1%}" if ceiling else "")
+             + (f"; compute only, without Parquet, {ceiling_c:.1%}" if ceiling_c else ""))
 if critic_ratio:
     goals.append(f"- baseline: critic / none, cost per env-step, 2 threads (goal ≤ 1.6×): {critic_ratio:.2f}×")
 md += goals

@@ -260,7 +260,7 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             if !quiet {
                 eprintln!(
                     "[rsem] {}: {} runs in {}, {} already committed, {} committed now ({} diverged); \
-                     {:.1}M env-steps in {:.2}s ({:.2}M/s, {} threads, {} queues of ≤{} lanes, lane occupancy {}); dataset {}",
+                     {:.3}M env-steps in {:.3}s ({:.2}M/s, {} threads, {} queues of ≤{} lanes, lane occupancy {}); dataset {}",
                     grid.name,
                     s.shard_runs,
                     if shard.is_some() { "this shard" } else { "the grid" },

@@ -51,7 +51,7 @@
 //! across the 16 agents of a pack; the critic's runs per agent (its lane's sample ends on
 //! that lane's own clock), vectorised along the units, and for V along the steps: V is a
 //! chain of H dependent adds in the pinned order, so one step at a time would wait on add
-//! latency; [`values_block`] runs 16 steps' chains side by side, each in that order.
+//! latency; `values_block` runs 16 steps' chains side by side, each in that order.
 //!
 //! `cargo bench --bench throughput -- em/` measures a pack's EM iterations with and
 //! without the critic side by side (per env-step).

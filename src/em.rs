@@ -29,7 +29,7 @@
 //! ([`crate::rng`]), on its own clock: the environment and the policy's forward pass run
 //! for all L lanes at once (lane-minor SIMD, [`crate::policy`]); when a lane's N-th
 //! episode of an iteration ends, that lane alone does steps 1–3 above (the M-step
-//! vectorised along the hidden units, [`lane_m_step`]) and starts its next episode, and a
+//! vectorised along the hidden units, `lane_m_step`) and starts its next episode, and a
 //! lane whose agent is done takes the next agent of the queue. Lanes never read each
 //! other's data, so an agent's outcome equals that agent trained alone (`tests/lanes.rs`).
 //! The same trainer on a [`LaneSource`] ([`train_lanes`]) can also hand its agents over

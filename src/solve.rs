@@ -1,8 +1,8 @@
 //! The exact risk-sensitive optimum of [`crate::risky_chain`], by backward induction.
 //!
 //! The criterion is the paper's J_β (eq. 5) on the *undiscounted* return R = Σ_t r_t:
-//! maximise E[e^{βR}] for β > 0, minimise it for β < 0 (both: maximise the certainty
-//! equivalent CE_β = (1/β)·log E[e^{βR}]), and maximise E[R] for β = 0. The exponential
+//! maximise `E[e^{βR}]` for β > 0, minimise it for β < 0 (both: maximise the certainty
+//! equivalent `CE_β = (1/β)·log E[e^{βR}]`), and maximise `E[R]` for β = 0. The exponential
 //! utility makes the problem time-consistent: with W(s, τ) the optimal CE from position s
 //! with τ steps to go,
 //!
@@ -31,7 +31,7 @@ use crate::risky_chain::Chain;
 pub const TIE_TOL: f64 = 1e-12;
 
 /// Certainty equivalent of a lottery of values `v_i` with probabilities `p_i` (pairs
-/// `(p, v)`; entries with p = 0 are ignored): E[v] for β = 0, else (1/β)·log E[e^{βv}] in
+/// `(p, v)`; entries with p = 0 are ignored): `E[v]` for β = 0, else `(1/β)·log E[e^{βv}]` in
 /// log space.
 pub fn certainty_equivalent(lottery: &[(f64, f64)], beta: f64) -> f64 {
     if beta == 0.0 {
