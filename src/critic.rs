@@ -171,11 +171,7 @@ pub fn loss_grad<T: Real>(
     targets: &[T],
     grad: &mut [[T; 1]],
 ) -> T {
-    if lay.hidden == 16 {
-        loss_grad_fixed::<T, 16>(lay, p, obs, targets, grad)
-    } else {
-        loss_grad_generic(lay, p, obs, targets, grad)
-    }
+    loss_grad_from(lay, p, obs, targets, None, grad)
 }
 
 /// [`loss_grad`] when V_φ(s_t) of these parameters on this sample is already known:
@@ -192,8 +188,22 @@ pub fn loss_grad_given<T: Real>(
     v: &[T],
     grad: &mut [[T; 1]],
 ) -> T {
+    loss_grad_from(lay, p, obs, targets, Some(&v[..obs.len()]), grad)
+}
+
+/// The one dispatch of [`loss_grad`] and [`loss_grad_given`]: the unrolled kernel for the
+/// default width, the generic one (which computes V itself) otherwise.
+#[inline(always)]
+fn loss_grad_from<T: Real>(
+    lay: CriticLayout,
+    p: &[[T; 1]],
+    obs: &[[T; 4]],
+    targets: &[T],
+    v: Option<&[T]>,
+    grad: &mut [[T; 1]],
+) -> T {
     if lay.hidden == 16 {
-        loss_grad_fixed_from::<T, 16>(lay, p, obs, targets, Some(&v[..obs.len()]), grad)
+        loss_grad_fixed_from::<T, 16>(lay, p, obs, targets, v, grad)
     } else {
         loss_grad_generic(lay, p, obs, targets, grad)
     }
