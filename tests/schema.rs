@@ -238,3 +238,76 @@ fn runs_parquet_from_committed_rows_equals_runs_parquet_read_from_the_parts() {
     let want: Vec<String> = (0..recs.len()).map(|i| i.to_string()).collect();
     assert_eq!(ids, want);
 }
+
+/// A committed part's files hold exactly the rows of the batches above (the part writer,
+/// `store::columns`, encodes them from segments without building the batches), in the
+/// schemas of the golden file: grids with float, integer, boolean and enum axes, several
+/// test models and a `length_only` model, and a risky-chain grid with a `policy` table.
+#[test]
+fn committed_part_files_hold_the_batches_rows() {
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    use rsem::store::schema::{policy_batch, runs_batch, test_returns_batch, train_curves_batch};
+    let grids = [
+        Grid::parse(
+            "name: wide\ngrid:\n  baseline: [none, standardize]\n  hidden: [8, 16]\n  normalize: [false, true]\n  seeds: 2\ntest:\n  episodes: 7\n  models: [{length: 0.5}, {length: 0.7, masspole: 0.2}]\n",
+            "wide.yaml",
+        )
+        .unwrap(),
+        Grid::parse(
+            "name: v\ngrid:\n  beta: [0.0, 0.1]\nvariants:\n  - {baseline: none, episodes_per_iter: 1}\n  - {baseline: batch_mean, episodes_per_iter: 2}\ntest:\n  models: [{length: 0.5}, {length: 0.7, convention: length_only}]\n",
+            "v.yaml",
+        )
+        .unwrap(),
+        Grid::parse(
+            "name: c\nconfig:\n  env: risky_chain\ngrid:\n  baseline: [none, critic]\n  seeds: 3\n",
+            "c.yaml",
+        )
+        .unwrap(),
+    ];
+    for grid in &grids {
+        let mut recs = fake_records(grid);
+        if grid.name == "c" {
+            for r in recs
+                .iter_mut()
+                .filter(|r| r.status == rsem::config::Status::Ok)
+            {
+                r.policy = (0..5).map(|s| (r.run_id * 5 + s) as f64 / 64.0).collect();
+            }
+        }
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("ds");
+        let ds = rsem::store::Dataset::open(&dir, grid, false).unwrap();
+        ds.commit(&recs, "all").unwrap();
+        let mut want = vec![
+            ("test_returns", test_returns_batch(grid, &recs)),
+            ("train_curves", train_curves_batch(grid, &recs)),
+            ("runs", runs_batch(&recs)),
+        ];
+        want.extend(policy_batch(grid, &recs).map(|b| ("policy", b)));
+        assert_eq!(want.len(), if grid.name == "c" { 4 } else { 3 });
+        for (table, batch) in want {
+            let files: Vec<_> = std::fs::read_dir(dir.join(table))
+                .unwrap()
+                .map(|e| e.unwrap().path())
+                .collect();
+            assert_eq!(files.len(), 1, "{} {table}", grid.name);
+            let b =
+                ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&files[0]).unwrap())
+                    .unwrap()
+                    .build()
+                    .unwrap()
+                    .map(|b| b.unwrap())
+                    .collect::<Vec<_>>();
+            assert_eq!(b.len(), 1, "{} {table}: one batch", grid.name);
+            // Fields and values (the file's schema also carries its footer metadata).
+            assert_eq!(
+                b[0].schema().fields(),
+                batch.schema().fields(),
+                "{} {table}",
+                grid.name
+            );
+            assert_eq!(b[0].columns(), batch.columns(), "{} {table}", grid.name);
+            assert!(batch.num_rows() > 0);
+        }
+    }
+}

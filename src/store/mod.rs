@@ -29,6 +29,7 @@
 //! status`, by `rsem report` and `rsem diff` (which refuse bad parts) and on resume (which
 //! quarantines them and re-runs their runs), so a flipped bit cannot pass unnoticed.
 
+pub mod columns;
 pub mod diff;
 pub mod exact;
 pub mod schema;
@@ -125,6 +126,9 @@ pub struct Dataset {
     /// the parts back (most of its time, which comes after the last run trained, while
     /// every core but one waits). A part whose manifest file differs is read from disk.
     written_runs: std::sync::Mutex<BTreeMap<String, (PartFile, RecordBatch)>>,
+    /// The text of `grid.yaml` that [`Dataset::check_identity`] last found to hold this
+    /// dataset's id.
+    identity_seen: std::sync::Mutex<Option<String>>,
 }
 
 /// zstd level of every Parquet file rsem writes. A fast (negative) level: most of a part's
@@ -489,6 +493,7 @@ impl Dataset {
             id: None,
             _inuse: inuse,
             written_runs: Default::default(),
+            identity_seen: Default::default(),
         };
         let lock = ds.lock()?;
         let grid_path = dir.join("grid.yaml");
@@ -632,9 +637,17 @@ impl Dataset {
     /// Under the lock: is `grid.yaml` still the dataset this process opened?
     fn check_identity(&self) -> Result<()> {
         let p = self.dir.join("grid.yaml");
-        let have = fs::read_to_string(&p).ok().map(|t| dataset_id_of(&t));
-        match have {
-            Some(id) if id == self.id => Ok(()),
+        let text = fs::read_to_string(&p).ok();
+        let mut known = self.identity_seen.lock().unwrap_or_else(|e| e.into_inner());
+        // The same bytes as at the last check hold the same id: no YAML parse per commit.
+        if text.is_some() && *known == text {
+            return Ok(());
+        }
+        match text.as_deref().map(dataset_id_of) {
+            Some(id) if id == self.id => {
+                *known = text;
+                Ok(())
+            }
             Some(id) => bail!(
                 "{} was replaced by another process while this one ran (its grid.yaml has \
                  dataset id {}, this process opened {}): nothing committed; the runs this \
@@ -764,20 +777,21 @@ impl Dataset {
     }
 
     /// Write one part file; returns its size and checksum, hashed as it is written.
-    fn write_parquet(&self, path: &Path, table: &str, batch: &RecordBatch) -> Result<PartFile> {
+    fn write_parquet(
+        &self,
+        path: &Path,
+        table: &str,
+        rows: &columns::Segments,
+    ) -> Result<PartFile> {
         let f = File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
         let f = Hashing {
             inner: f,
             hash: twox_hash::XxHash64::with_seed(0),
             bytes: 0,
         };
-        let mut w = ArrowWriter::try_new(f, batch.schema(), Some(self.props(table)))
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        w.write(batch)
+        let f = rows
+            .write(f, self.props(table))
             .with_context(|| format!("cannot write {} (disk full?)", path.display()))?;
-        let f = w
-            .into_inner()
-            .with_context(|| format!("cannot finish {} (disk full?)", path.display()))?;
         f.inner
             .sync_all()
             .with_context(|| format!("cannot fsync {}", path.display()))?;
@@ -820,23 +834,22 @@ impl Dataset {
         );
         let part = format!("part-{first:08}-{:08x}", nonce as u32);
         let tmp = self.dir.join(".tmp");
-        let batches = [
+        let runs_rows = schema::runs_batch(&fresh);
+        let tables: Vec<(&str, columns::Segments)> = [
             (
                 "test_returns",
-                schema::test_returns_batch(&self.grid, &fresh),
+                schema::test_returns_segments(&self.grid, &fresh),
             ),
             (
                 "train_curves",
-                schema::train_curves_batch(&self.grid, &fresh),
+                schema::train_curves_segments(&self.grid, &fresh),
             ),
-            ("runs", schema::runs_batch(&fresh)),
-        ];
-        let policy = schema::policy_batch(&self.grid, &fresh);
-        let batches: Vec<(&str, RecordBatch)> = batches
-            .into_iter()
-            .chain(policy.map(|b| (POLICY, b)))
-            .collect();
-        if batches.len() > TABLES.len() {
+            ("runs", columns::Segments::of_batch(&runs_rows)),
+        ]
+        .into_iter()
+        .chain(schema::policy_segments(&self.grid, &fresh).map(|s| (POLICY, s)))
+        .collect();
+        if tables.len() > TABLES.len() {
             // Not create_dir_all: a dataset deleted under a live process (between
             // `check_identity` above and here) must not be brought back, empty but for
             // this directory, by that process.
@@ -849,21 +862,16 @@ impl Dataset {
             }
         }
         let mut files = BTreeMap::new();
-        for (table, b) in &batches {
+        for (table, b) in &tables {
             let f = self.write_parquet(&tmp.join(format!("{table}-{part}.parquet")), table, b)?;
             files.insert(table.to_string(), f);
         }
-        for (table, _) in &batches {
+        for (table, _) in &tables {
             let to = self.dir.join(table).join(format!("{part}.parquet"));
             fs::rename(tmp.join(format!("{table}-{part}.parquet")), &to)
                 .with_context(|| format!("cannot rename into {}", to.display()))?;
             fsync_dir(&self.dir.join(table))?;
         }
-        let runs_rows = batches
-            .iter()
-            .find(|(t, _)| *t == "runs")
-            .map(|(_, b)| b.clone())
-            .expect("a part has runs");
         let runs_file = files["runs"].clone();
         let entry = ManifestEntry {
             part: part.clone(),

@@ -8,8 +8,8 @@
 
 use crate::grid::{Grid, Kind, Value};
 use crate::record::RunRecord;
-use arrow_array::builder::{BooleanBuilder, StringBuilder};
-use arrow_array::{ArrayRef, Float64Array, RecordBatch, UInt32Array, UInt64Array};
+use crate::store::columns::{Cell, Col, Segments};
+use arrow_array::{ArrayRef, RecordBatch};
 use arrow_schema::{DataType, Field, Schema, SchemaRef};
 use std::sync::Arc;
 
@@ -91,28 +91,24 @@ pub fn policy_schema(grid: &Grid) -> SchemaRef {
 
 /// Rows of `policy` for these records (`None` when none of them has a policy, e.g. a
 /// cart-pole grid: the table is then not written).
-pub fn policy_batch(grid: &Grid, recs: &[RunRecord]) -> Option<RecordBatch> {
+pub fn policy_segments<'a>(grid: &Grid, recs: &'a [RunRecord]) -> Option<Segments<'a>> {
     if recs.iter().all(|r| r.policy.is_empty()) {
         return None;
     }
-    let rows = recs.iter().map(|r| r.policy.len()).sum();
-    let mut run_id = Vec::with_capacity(rows);
-    let mut axes = AxisCols::new(grid, rows);
-    let (mut state, mut p) = (Vec::with_capacity(rows), Vec::with_capacity(rows));
-    for r in recs {
-        let n = r.policy.len();
-        repeat(&mut run_id, r.run_id, n);
-        axes.append(r, n);
-        state.extend(0..n as u32);
-        p.extend_from_slice(&r.policy);
+    let types = axis_types(grid);
+    let mut s = Segments::new(policy_schema(grid));
+    for r in recs.iter().filter(|r| !r.policy.is_empty()) {
+        let mut cols = vec![Col::Repeat(Cell::U64(r.run_id))];
+        cols.extend(axis_cols(&types, r));
+        cols.extend([Col::Index, Col::F64s(&r.policy)]);
+        s.push(r.policy.len(), cols);
     }
-    let mut cols: Vec<ArrayRef> = vec![Arc::new(UInt64Array::from(run_id))];
-    cols.extend(axes.finish());
-    cols.extend([
-        Arc::new(UInt32Array::from(state)) as ArrayRef,
-        Arc::new(Float64Array::from(p)),
-    ]);
-    Some(RecordBatch::try_new(policy_schema(grid), cols).expect("schema matches"))
+    Some(s)
+}
+
+/// [`policy_segments`] as a batch.
+pub fn policy_batch(grid: &Grid, recs: &[RunRecord]) -> Option<RecordBatch> {
+    policy_segments(grid, recs).map(|s| s.to_batch().expect("schema matches"))
 }
 
 /// `runs`: one row per run, every resolved hyperparameter.
@@ -163,176 +159,91 @@ pub fn runs_schema() -> SchemaRef {
     ]))
 }
 
-/// `n` more copies of `x`. The batches below fill plain vectors sized once to the part's
-/// rows and hand them to Arrow without a copy: through per-value builders (growing, with a
-/// null bitmap none of these non-null columns needs) the batches were a quarter of the
-/// writer's CPU, which on a machine whose every core trains is taken from training.
-fn repeat<T: Copy>(v: &mut Vec<T>, x: T, n: usize) {
-    v.resize(v.len() + n, x);
-}
-
-/// The axis columns, `n` rows per record.
-struct AxisCols {
-    cols: Vec<AxisCol>,
-}
-
-enum AxisCol {
-    F64(Vec<f64>),
-    U32(Vec<u32>),
-    U64(Vec<u64>),
-    Bool(BooleanBuilder),
-    Str(StringBuilder),
-}
-
-impl AxisCols {
-    /// Columns with room for `rows` rows.
-    fn new(grid: &Grid, rows: usize) -> Self {
-        let cols = grid
-            .axis_names()
-            .iter()
-            .zip(grid.axis_kinds())
-            .map(|(n, k)| match axis_type(n, k) {
-                DataType::Float64 => AxisCol::F64(Vec::with_capacity(rows)),
-                DataType::UInt32 => AxisCol::U32(Vec::with_capacity(rows)),
-                DataType::UInt64 => AxisCol::U64(Vec::with_capacity(rows)),
-                DataType::Boolean => AxisCol::Bool(BooleanBuilder::with_capacity(rows)),
-                _ => AxisCol::Str(StringBuilder::new()),
-            })
-            .collect();
-        AxisCols { cols }
-    }
-
-    /// Append `n` copies of this record's axis values.
-    fn append(&mut self, r: &RunRecord, n: usize) {
-        for (c, v) in self.cols.iter_mut().zip(&r.axis_values) {
-            match (c, v) {
-                (AxisCol::U64(b), _) => repeat(b, r.config.seed, n),
-                (AxisCol::F64(b), Value::F64(x)) => repeat(b, *x, n),
-                (AxisCol::F64(b), Value::U32(x)) => repeat(b, *x as f64, n),
-                (AxisCol::U32(b), Value::U32(x)) => repeat(b, *x, n),
-                (AxisCol::Bool(b), Value::Bool(x)) => b.append_n(n, *x),
-                (AxisCol::Str(b), Value::Str(s)) => {
-                    for _ in 0..n {
-                        b.append_value(s);
-                    }
-                }
-                (_, v) => unreachable!("axis value {v:?} does not match its column"),
-            }
-        }
-    }
-
-    fn finish(self) -> Vec<ArrayRef> {
-        self.cols
-            .into_iter()
-            .map(|c| -> ArrayRef {
-                match c {
-                    AxisCol::F64(v) => Arc::new(Float64Array::from(v)),
-                    AxisCol::U32(v) => Arc::new(UInt32Array::from(v)),
-                    AxisCol::U64(v) => Arc::new(UInt64Array::from(v)),
-                    AxisCol::Bool(mut b) => Arc::new(b.finish()),
-                    AxisCol::Str(mut b) => Arc::new(b.finish()),
-                }
-            })
-            .collect()
-    }
-}
-
-/// Episode index, return and length columns, one row per episode.
-#[derive(Default)]
-struct Episodes {
-    ep: Vec<u32>,
-    ret: Vec<f64>,
-    len: Vec<u32>,
-}
-
-impl Episodes {
-    fn with_capacity(rows: usize) -> Self {
-        Episodes {
-            ep: Vec::with_capacity(rows),
-            ret: Vec::with_capacity(rows),
-            len: Vec::with_capacity(rows),
-        }
-    }
-
-    fn append(&mut self, lens: &[u32], rets: &[f64]) {
-        debug_assert_eq!(lens.len(), rets.len());
-        self.ep.extend(0..lens.len() as u32);
-        self.ret.extend_from_slice(rets);
-        self.len.extend_from_slice(lens);
-    }
-
-    fn finish(self) -> [ArrayRef; 3] {
-        [
-            Arc::new(UInt32Array::from(self.ep)),
-            Arc::new(Float64Array::from(self.ret)),
-            Arc::new(UInt32Array::from(self.len)),
-        ]
-    }
-}
-
-/// Rows of `test_returns` for these records.
-pub fn test_returns_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
-    let rows: usize = recs
+/// The grid's axis column types, in axis order.
+fn axis_types(grid: &Grid) -> Vec<DataType> {
+    grid.axis_names()
         .iter()
-        .flat_map(|r| r.test_lengths.iter().map(|l| l.len()))
-        .sum();
+        .zip(grid.axis_kinds())
+        .map(|(n, k)| axis_type(n, k))
+        .collect()
+}
+
+/// A record's axis values as constant columns of these types.
+fn axis_cols<'a: 't, 't>(
+    types: &'t [DataType],
+    r: &'a RunRecord,
+) -> impl Iterator<Item = Col<'a>> + 't {
+    types.iter().zip(&r.axis_values).map(move |(t, v)| {
+        Col::Repeat(match (t, v) {
+            (DataType::UInt64, _) => Cell::U64(r.config.seed),
+            (DataType::Float64, Value::F64(x)) => Cell::F64(*x),
+            (DataType::Float64, Value::U32(x)) => Cell::F64(*x as f64),
+            (DataType::UInt32, Value::U32(x)) => Cell::U32(*x),
+            (DataType::Boolean, Value::Bool(x)) => Cell::Bool(*x),
+            (DataType::Utf8, Value::Str(s)) => Cell::Str(s),
+            (_, v) => unreachable!("axis value {v:?} does not match its column"),
+        })
+    })
+}
+
+/// Rows of `test_returns` for these records: a segment per (run, test model), whose run
+/// id, axes and model columns are constant. The writer encodes these without building the
+/// batch (see [`crate::store::columns`]).
+pub fn test_returns_segments<'a>(grid: &Grid, recs: &'a [RunRecord]) -> Segments<'a> {
     let conv = has_convention(grid);
-    let mut run_id = Vec::with_capacity(rows);
-    let mut axes = AxisCols::new(grid, rows);
-    let mut model = Vec::with_capacity(rows);
-    let mut phys_cols: [Vec<f64>; 4] = std::array::from_fn(|_| Vec::with_capacity(rows));
-    let mut mconv = StringBuilder::new();
-    let mut eps = Episodes::with_capacity(rows);
+    let types = axis_types(grid);
+    let mut s = Segments::new(test_returns_schema(grid));
     for r in recs {
         for (m, (lens, rets)) in r.test_lengths.iter().zip(&r.test_returns).enumerate() {
-            let n = lens.len();
+            debug_assert_eq!(lens.len(), rets.len());
             let phys = &r.config.test_models[m];
-            repeat(&mut run_id, r.run_id, n);
-            axes.append(r, n);
-            repeat(&mut model, m as u32, n);
-            let values = [phys.length, phys.masspole, phys.masscart, phys.force_mag];
-            for (c, v) in phys_cols.iter_mut().zip(values) {
-                repeat(c, v, n);
-            }
+            let mut cols = vec![Col::Repeat(Cell::U64(r.run_id))];
+            cols.extend(axis_cols(&types, r));
+            cols.push(Col::Repeat(Cell::U32(m as u32)));
+            cols.extend(
+                [phys.length, phys.masspole, phys.masscart, phys.force_mag]
+                    .map(|v| Col::Repeat(Cell::F64(v))),
+            );
             if conv {
-                for _ in 0..n {
-                    mconv.append_value(phys.convention.as_str());
-                }
+                cols.push(Col::Repeat(Cell::Str(phys.convention.as_str())));
             }
-            eps.append(lens, rets);
+            cols.extend([Col::Index, Col::F64s(rets), Col::U32s(lens)]);
+            s.push(lens.len(), cols);
         }
     }
-    let mut cols: Vec<ArrayRef> = vec![Arc::new(UInt64Array::from(run_id))];
-    cols.extend(axes.finish());
-    cols.push(Arc::new(UInt32Array::from(model)));
-    cols.extend(
-        phys_cols
-            .into_iter()
-            .map(|c| Arc::new(Float64Array::from(c)) as ArrayRef),
-    );
-    if conv {
-        cols.push(Arc::new(mconv.finish()));
-    }
-    cols.extend(eps.finish());
-    RecordBatch::try_new(test_returns_schema(grid), cols).expect("schema matches")
+    s
 }
 
-/// Rows of `train_curves` for these records.
-pub fn train_curves_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
-    let rows = recs.iter().map(|r| r.train_lengths.len()).sum();
-    let mut run_id = Vec::with_capacity(rows);
-    let mut axes = AxisCols::new(grid, rows);
-    let mut eps = Episodes::with_capacity(rows);
+/// [`test_returns_segments`] as a batch.
+pub fn test_returns_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
+    test_returns_segments(grid, recs)
+        .to_batch()
+        .expect("schema matches")
+}
+
+/// Rows of `train_curves` for these records: a segment per run.
+pub fn train_curves_segments<'a>(grid: &Grid, recs: &'a [RunRecord]) -> Segments<'a> {
+    let types = axis_types(grid);
+    let mut s = Segments::new(train_curves_schema(grid));
     for r in recs {
-        let n = r.train_lengths.len();
-        repeat(&mut run_id, r.run_id, n);
-        axes.append(r, n);
-        eps.append(&r.train_lengths, &r.train_returns);
+        debug_assert_eq!(r.train_lengths.len(), r.train_returns.len());
+        let mut cols = vec![Col::Repeat(Cell::U64(r.run_id))];
+        cols.extend(axis_cols(&types, r));
+        cols.extend([
+            Col::Index,
+            Col::F64s(&r.train_returns),
+            Col::U32s(&r.train_lengths),
+        ]);
+        s.push(r.train_lengths.len(), cols);
     }
-    let mut cols: Vec<ArrayRef> = vec![Arc::new(UInt64Array::from(run_id))];
-    cols.extend(axes.finish());
-    cols.extend(eps.finish());
-    RecordBatch::try_new(train_curves_schema(grid), cols).expect("schema matches")
+    s
+}
+
+/// [`train_curves_segments`] as a batch.
+pub fn train_curves_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
+    train_curves_segments(grid, recs)
+        .to_batch()
+        .expect("schema matches")
 }
 
 fn enum_name<T: serde::Serialize>(v: &T) -> String {
