@@ -662,11 +662,14 @@ pub fn parse_commit_runs(v: &str) -> Result<usize> {
 
 /// Whether the writer commits the `held` runs it holds now, with `to_come` runs still to
 /// arrive: every `commit_runs` runs, or once `since` reaches `commit_every`, or — near the
-/// end — as soon as it holds half of what is still to come (at least a pack's worth). The
+/// end — as soon as it holds as many as are still to come (at least a pack's worth). The
 /// last part, encoded after the trainers are done while every core but one waits, is then
-/// a few packs' runs instead of up to `commit_runs` (on the paper grid, 300 runs with the
-/// default 256, it would otherwise be the last 44 runs); the parts before it shrink
-/// geometrically, a few more parts.
+/// a pack's runs or so instead of up to `commit_runs` (on the paper grid, 300 runs with the
+/// default 256, it would otherwise be the last 44 runs); the parts before it halve, a few
+/// more parts. Not sooner: every part costs the writer about as much as 20 runs' rows
+/// (files created and fsynced, a zstd context and a column writer per column), and on a
+/// machine whose every core trains the writer's CPU is taken from training (halving
+/// instead of taking a third of what is left: 5 parts of the paper grid instead of 7).
 pub fn commit_now(
     held: usize,
     to_come: u64,
@@ -676,7 +679,7 @@ pub fn commit_now(
 ) -> bool {
     held >= commit_runs
         || since >= commit_every
-        || (held >= LANES.min(commit_runs) && held as u64 >= to_come / 2)
+        || (held >= LANES.min(commit_runs) && held as u64 >= to_come)
 }
 
 /// The writer thread's loop: receive record chunks until every trainer is done, committing

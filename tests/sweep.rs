@@ -51,17 +51,11 @@ fn commits_every_commit_runs_and_after_commit_every() {
         Duration::from_secs(5)
     ));
     assert!(commit_now(1, 10_000, Duration::ZERO, 1, NEVER));
-    // Near the end: half of what is still to come, but never less than a pack's worth.
-    assert!(commit_now(
-        LANES,
-        2 * LANES as u64,
-        Duration::ZERO,
-        256,
-        NEVER
-    ));
+    // Near the end: as many as are still to come, but never less than a pack's worth.
+    assert!(commit_now(LANES, LANES as u64, Duration::ZERO, 256, NEVER));
     assert!(!commit_now(
         LANES,
-        2 * LANES as u64 + 2,
+        LANES as u64 + 1,
         Duration::ZERO,
         256,
         NEVER
@@ -71,8 +65,8 @@ fn commits_every_commit_runs_and_after_commit_every() {
 
 /// Every run is committed once, no part is larger than `commit_runs`, the last part (the one
 /// encoded after training, on one core) holds less than a pack's worth more than the last
-/// chunk, and the tail rule adds a bounded number of parts (each takes about a third of
-/// what is left once that is under 2·commit_runs), whatever the grid size.
+/// chunk, and the tail rule adds a bounded number of parts (each takes about half of what
+/// is left once that is under 2·commit_runs), whatever the grid size.
 #[test]
 fn the_last_part_is_small_and_parts_stay_few() {
     for n in [1u64, 15, 16, 17, 300, 3_000, 30_000] {
@@ -90,9 +84,10 @@ fn the_last_part_is_small_and_parts_stay_few() {
             );
         }
     }
-    // The paper grid in packs' chunks: a few parts instead of 2 (256 + 44).
+    // The paper grid in packs' chunks: a few parts instead of 2 (256 + 44), each about half
+    // of what was left.
     let p = parts(300, 16, 256);
-    assert!(p.len() <= 8 && *p.last().unwrap() < 2 * LANES, "{p:?}");
+    assert!(p.len() <= 5 && *p.last().unwrap() < 2 * LANES, "{p:?}");
     assert_eq!(
         parts(300, 16, 1000).len(),
         p.len(),
