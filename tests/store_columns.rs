@@ -177,7 +177,8 @@ proptest! {
         prop_assert_eq!(s1.metadata().get("k").map(String::as_str), Some("v"));
         prop_assert_eq!(concat(&schema, &b1), want.clone());
 
-        // Row groups are whole segments within the limit (a larger segment alone).
+        // Row groups are whole segments within the limit (a larger segment alone), none
+        // empty.
         let mut bounds = vec![0usize];
         for &n in &rows {
             bounds.push(bounds.last().unwrap() + n);
@@ -188,6 +189,7 @@ proptest! {
             at += n;
             prop_assert!(bounds.contains(&at), "row group ends inside a segment");
             prop_assert!(n <= max_rows || rows.contains(&n));
+            prop_assert!(n > 0, "an empty row group");
         }
         prop_assert_eq!(at, want.num_rows());
 
@@ -254,4 +256,31 @@ fn values_that_do_not_fit_their_column_are_errors() {
         "an array with nulls: written"
     );
     assert_eq!(with_nulls.null_count(), 1);
+}
+
+/// Segments of no rows never make a row group of their own: at the start, after a segment
+/// larger than the limit, and at the end (rare in the proptest's draws, so pinned here).
+#[test]
+fn no_row_group_is_empty() {
+    let schema = Arc::new(Schema::new(vec![Field::new("i", DataType::UInt32, false)]));
+    for (rows, groups) in [
+        (vec![0usize, 30, 0, 5, 0], vec![30usize, 5]),
+        (vec![40, 0, 0], vec![40]),
+        (vec![0, 0, 3, 4, 0, 9], vec![7, 9]),
+        (vec![0, 0], vec![]),
+    ] {
+        let mut s = Segments::new(schema.clone());
+        for &n in &rows {
+            s.push(n, vec![Col::Index]);
+        }
+        let (_, batches, meta) = read(s.write(Vec::new(), props(false, true, 10)).unwrap());
+        let got: Vec<usize> = meta
+            .row_groups()
+            .iter()
+            .map(|g| g.num_rows() as usize)
+            .collect();
+        assert_eq!(got, groups, "segments {rows:?}");
+        let want = s.to_batch().unwrap();
+        assert_eq!(concat(&schema, &batches).columns(), want.columns());
+    }
 }

@@ -209,7 +209,8 @@ impl<'a> Segments<'a> {
 
     /// Write the segments as one Parquet file into `w` and return `w`. A row group holds
     /// whole segments, as many as fit in the properties' row count (a segment larger than
-    /// that is a row group of its own).
+    /// that is a row group of its own; one of no rows joins the group before it, so no row
+    /// group is empty).
     pub fn write<W: Write + Send>(&self, w: W, mut props: WriterProperties) -> Result<W> {
         self.check()?;
         let descr = ArrowSchemaConverter::new().convert(&self.schema)?;
@@ -220,7 +221,7 @@ impl<'a> Segments<'a> {
         let mut groups: Vec<&[(usize, Vec<Col<'a>>)]> = Vec::new();
         let (mut start, mut rows) = (0, 0);
         for (i, (n, _)) in self.segs.iter().enumerate() {
-            if i > start && rows + n > max_rows {
+            if rows > 0 && *n > 0 && rows + n > max_rows {
                 groups.push(&self.segs[start..i]);
                 (start, rows) = (i, 0);
             }
