@@ -18,6 +18,13 @@ if [ $# -lt 2 ]; then
 fi
 rounds=$1
 shift
+if ! [[ "$rounds" =~ ^[0-9]{1,4}$ ]] || [ "$rounds" -lt 1 ] || [ "$rounds" -gt 1000 ]; then
+    echo "$0: ROUNDS=$rounds: expected a whole number of rounds from 1 to 1000" >&2
+    exit 2
+fi
+for b in "$@"; do
+    [ -x "$b" ] || { echo "$0: BIN $b: not an executable file" >&2; exit 2; }
+done
 command -v perf >/dev/null || { echo "$0: needs perf (linux-perf / linux-tools)" >&2; exit 2; }
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT

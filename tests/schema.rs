@@ -99,6 +99,23 @@ fn fake_records(grid: &Grid) -> Vec<rsem::record::RunRecord> {
         .collect()
 }
 
+/// Grids with float, integer, boolean and enum axes and two test models (`wide`), and with
+/// variants and a `length_only` test model (`v`, the `model_convention` column).
+fn axis_grids() -> [Grid; 2] {
+    [
+        Grid::parse(
+            "name: wide\ngrid:\n  baseline: [none, standardize]\n  hidden: [8, 16]\n  normalize: [false, true]\n  seeds: 2\ntest:\n  episodes: 7\n  models: [{length: 0.5}, {length: 0.7, masspole: 0.2}]\n",
+            "wide.yaml",
+        )
+        .unwrap(),
+        Grid::parse(
+            "name: v\ngrid:\n  beta: [0.0, 0.1]\nvariants:\n  - {baseline: none, episodes_per_iter: 1}\n  - {baseline: batch_mean, episodes_per_iter: 2}\ntest:\n  models: [{length: 0.5}, {length: 0.7, convention: length_only}]\n",
+            "v.yaml",
+        )
+        .unwrap(),
+    ]
+}
+
 /// The value of `col` at `row` as text ([`common::cell`]: floats as `{:?}`).
 fn cell(b: &arrow_array::RecordBatch, col: &str, row: usize) -> String {
     let a = b
@@ -115,19 +132,8 @@ fn cell(b: &arrow_array::RecordBatch, col: &str, row: usize) -> String {
 fn batches_hold_every_episode_with_its_run_axes_and_model() {
     use rsem::grid::Value;
     use rsem::store::schema::{test_returns_batch, train_curves_batch};
-    let grids = [
-        Grid::paper(),
-        Grid::parse(
-            "name: wide\ngrid:\n  baseline: [none, standardize]\n  hidden: [8, 16]\n  normalize: [false, true]\n  seeds: 2\ntest:\n  episodes: 7\n  models: [{length: 0.5}, {length: 0.7, masspole: 0.2}]\n",
-            "wide.yaml",
-        )
-        .unwrap(),
-        Grid::parse(
-            "name: v\ngrid:\n  beta: [0.0, 0.1]\nvariants:\n  - {baseline: none, episodes_per_iter: 1}\n  - {baseline: batch_mean, episodes_per_iter: 2}\ntest:\n  models: [{length: 0.5}, {length: 0.7, convention: length_only}]\n",
-            "v.yaml",
-        )
-        .unwrap(),
-    ];
+    let [wide, v] = axis_grids();
+    let grids = [Grid::paper(), wide, v];
     for grid in &grids {
         let recs = fake_records(grid);
         let names = grid.axis_names();
@@ -247,23 +253,13 @@ fn runs_parquet_from_committed_rows_equals_runs_parquet_read_from_the_parts() {
 fn committed_part_files_hold_the_batches_rows() {
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
     use rsem::store::schema::{policy_batch, runs_batch, test_returns_batch, train_curves_batch};
-    let grids = [
-        Grid::parse(
-            "name: wide\ngrid:\n  baseline: [none, standardize]\n  hidden: [8, 16]\n  normalize: [false, true]\n  seeds: 2\ntest:\n  episodes: 7\n  models: [{length: 0.5}, {length: 0.7, masspole: 0.2}]\n",
-            "wide.yaml",
-        )
-        .unwrap(),
-        Grid::parse(
-            "name: v\ngrid:\n  beta: [0.0, 0.1]\nvariants:\n  - {baseline: none, episodes_per_iter: 1}\n  - {baseline: batch_mean, episodes_per_iter: 2}\ntest:\n  models: [{length: 0.5}, {length: 0.7, convention: length_only}]\n",
-            "v.yaml",
-        )
-        .unwrap(),
-        Grid::parse(
-            "name: c\nconfig:\n  env: risky_chain\ngrid:\n  baseline: [none, critic]\n  seeds: 3\n",
-            "c.yaml",
-        )
-        .unwrap(),
-    ];
+    let [wide, v] = axis_grids();
+    let chain = Grid::parse(
+        "name: c\nconfig:\n  env: risky_chain\ngrid:\n  baseline: [none, critic]\n  seeds: 3\n",
+        "c.yaml",
+    )
+    .unwrap();
+    let grids = [wide, v, chain];
     for grid in &grids {
         let mut recs = fake_records(grid);
         if grid.name == "c" {

@@ -45,19 +45,9 @@ fn read(bytes: Vec<u8>) -> (SchemaRef, Vec<RecordBatch>, Arc<ParquetMetaData>) {
     (schema, batches, meta)
 }
 
-/// The batches as one (through `Segments`: arrow-select is not a dependency of rsem).
+/// The batches as one (arrow-select, not the code under test).
 fn concat(schema: &SchemaRef, bs: &[RecordBatch]) -> RecordBatch {
-    let mut seg = Segments::new(schema.clone());
-    for b in bs {
-        seg.push(
-            b.num_rows(),
-            b.columns()
-                .iter()
-                .map(|c| Col::Array(c.as_ref(), 0))
-                .collect(),
-        );
-    }
-    seg.to_batch().unwrap()
+    arrow_select::concat::concat_batches(schema, bs).unwrap()
 }
 
 /// One segment column of type `t` over `n` rows, from a seed: any variant that fits.
