@@ -416,6 +416,14 @@ fn solve_grid(grid: &Grid, out: &Path) -> Result<i32, Failure> {
                 c.env.as_str()
             )));
         }
+        if c.gamma != 1.0 {
+            return Err(bad_input(format!(
+                "rsem solve: grid `{}` run {} has gamma: {}; the exact optimum is that of the \
+                 undiscounted return, which the trainer optimises only at gamma: 1 (set \
+                 gamma: 1.0 in config:)",
+                grid.name, r.run_id, c.gamma
+            )));
+        }
         let k = (c.chain, c.max_steps, c.beta);
         if !keys.contains(&k) {
             keys.push(k);

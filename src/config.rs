@@ -201,6 +201,16 @@ impl RunConfig {
         self.critic_lr.unwrap_or(self.lr)
     }
 
+    /// The worst return one test episode of this run can have (its environment's bound),
+    /// which scores a diverged run as the worst outcome in reports: 0 on cart-pole (+1 per
+    /// step), [`Chain::worst_return`] on risky_chain.
+    pub fn worst_return(&self) -> f64 {
+        match self.env {
+            EnvKind::Cartpole => 0.0,
+            EnvKind::RiskyChain => self.chain.worst_return(self.max_steps),
+        }
+    }
+
     /// Runs whose configs differ only in `seed` and `beta` can share a SIMD pack: every
     /// structural quantity (array sizes, loop counts, schedules) is then the same.
     pub fn pack_key(&self) -> String {

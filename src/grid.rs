@@ -43,6 +43,7 @@
 
 use crate::cartpole::{Convention, Physics};
 use crate::config::{RunConfig, MAX_TEST_EPISODES};
+use crate::risky_chain::Chain;
 use serde::de::{self, DeserializeSeed, MapAccess, SeqAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
 use std::fmt;
@@ -1099,6 +1100,7 @@ impl<'de> Visitor<'de> for BaseSeed<'_> {
             "test_episodes",
             "test_greedy",
             "test_models",
+            "chain",
         ];
         let known = |k: &str| EXTRA.contains(&k) || (known_key(k) && !in_train_model(k));
         let list = || {
@@ -1138,6 +1140,23 @@ impl<'de> Visitor<'de> for BaseSeed<'_> {
                         ("masspole", p.masspole, d.masspole),
                         ("masscart", p.masscart, d.masscart),
                         ("force_mag", p.force_mag, d.force_mag),
+                    ] {
+                        if v != dv {
+                            self.spec.config.push((key.to_string(), Value::F64(v)));
+                        }
+                    }
+                }
+                // risky_chain's keys, as the resolved config nests them when not default.
+                "chain" => {
+                    let c: Chain = m.next_value()?;
+                    let d = Chain::default();
+                    if c.chain_length != d.chain_length {
+                        let v = Value::U32(c.chain_length);
+                        self.spec.config.push(("chain_length".into(), v));
+                    }
+                    for (key, v, dv) in [
+                        ("fall_prob", c.fall_prob, d.fall_prob),
+                        ("fall_penalty", c.fall_penalty, d.fall_penalty),
                     ] {
                         if v != dv {
                             self.spec.config.push((key.to_string(), Value::F64(v)));

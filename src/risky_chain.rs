@@ -77,6 +77,14 @@ impl Chain {
         }
         Ok(())
     }
+
+    /// The worst return one episode can have: with m = min(n, max_steps) steps at most,
+    /// −(m − 1) − F (a fall on the last possible step) or −m (walking to the end, or
+    /// truncation), whichever is lower.
+    pub fn worst_return(&self, max_steps: u32) -> f64 {
+        let m = self.chain_length.min(max_steps) as f64;
+        (-(m - 1.0) - self.fall_penalty).min(-m)
+    }
 }
 
 /// The observation of position `pos` on a chain of length `n`, in f64 (the documented

@@ -334,7 +334,7 @@ fn check_learned_vs_exact_report(dir: &std::path::Path) {
 
 #[test]
 fn worst_chain_return_is_a_fall_on_the_last_possible_step() {
-    use rsem::report::chain::worst_chain_return;
+    let worst_chain_return = |c: &rsem::risky_chain::Chain, m: u32| c.worst_return(m);
     let c = Chain::default();
     assert_eq!(worst_chain_return(&c, 200), -9.0 - 14.5);
     assert_eq!(worst_chain_return(&c, 3), -2.0 - 14.5);
@@ -343,4 +343,168 @@ fn worst_chain_return_is_a_fall_on_the_last_possible_step() {
         ..c
     };
     assert_eq!(worst_chain_return(&soft, 200), -10.0);
+}
+
+/// `rsem run GRID` into `dir/name` (quiet), asserting success; the dataset's path.
+fn train(dir: &std::path::Path, name: &str, yaml: &str) -> String {
+    let g = grid_file(dir, &format!("{name}.yaml"), yaml);
+    let out = dir.join(name).display().to_string();
+    let o = rsem(&["run", &g, "--out", &out, "--quiet"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out
+}
+
+/// `rsem report DIR --quiet --reps 100`: its exit status, stderr and summary.csv rows.
+fn report_rows(
+    dir: &str,
+    extra: &[&str],
+) -> (
+    Option<i32>,
+    String,
+    Vec<std::collections::BTreeMap<String, String>>,
+) {
+    let mut args = vec!["report", dir, "--quiet", "--reps", "100"];
+    args.extend_from_slice(extra);
+    let o = rsem(&args);
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    let csv = std::path::Path::new(dir).join("report/summary.csv");
+    let rows = match (o.status.success(), std::fs::read_to_string(&csv)) {
+        (true, Ok(text)) => {
+            let mut lines = text.lines();
+            let head: Vec<String> = lines
+                .next()
+                .unwrap()
+                .split(',')
+                .map(str::to_string)
+                .collect();
+            lines
+                .map(|l| {
+                    head.iter()
+                        .cloned()
+                        .zip(l.split(',').map(str::to_string))
+                        .collect()
+                })
+                .collect()
+        }
+        _ => Vec::new(),
+    };
+    (o.status.code(), err, rows)
+}
+
+/// The row of summary.csv whose columns have the given values.
+fn row<'a>(
+    rows: &'a [std::collections::BTreeMap<String, String>],
+    key: &[(&str, &str)],
+) -> &'a std::collections::BTreeMap<String, String> {
+    rows.iter()
+        .find(|r| {
+            key.iter()
+                .all(|(k, v)| r.get(*k).map(String::as_str) == Some(*v))
+        })
+        .unwrap_or_else(|| panic!("no row {key:?} in {rows:?}"))
+}
+
+fn num(r: &std::collections::BTreeMap<String, String>, col: &str) -> f64 {
+    r[col]
+        .parse()
+        .unwrap_or_else(|_| panic!("{col} = {:?}", r[col]))
+}
+
+// β = −50 on the chain: e^{βR} underflows for every return, training diverges at once.
+const DIVERGING: &str = "train_episodes: 60\n  gamma: 1.0\n";
+
+#[test]
+fn a_dataset_that_mixes_environments_is_refused_by_the_report() {
+    let t = tempfile::tempdir().unwrap();
+    let d = train(
+        t.path(),
+        "mix",
+        &format!(
+            "name: mix\nconfig:\n  {DIVERGING}grid:\n  beta: [-50.0, 0.0]\n  seeds: 3\n\
+             test:\n  episodes: 50\nvariants:\n  - {{env: cartpole}}\n  - {{env: risky_chain}}\n"
+        ),
+    );
+    let (code, err, _) = report_rows(&d, &[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("cartpole") && err.contains("risky_chain"),
+        "{err}"
+    );
+    assert!(!std::path::Path::new(&d).join("report/summary.csv").exists());
+}
+
+#[test]
+fn diverged_chain_runs_are_scored_with_their_own_worst_return() {
+    let t = tempfile::tempdir().unwrap();
+    // fall_penalty as an axis: each group's diverged runs take their own F's bound.
+    let d = train(
+        t.path(),
+        "f",
+        &format!(
+            "name: f\nconfig:\n  env: risky_chain\n  {DIVERGING}grid:\n  beta: [-50.0, 0.0]\n  \
+             fall_penalty: [14.5, 1000000.0]\n  seeds: 3\ntest:\n  episodes: 50\n"
+        ),
+    );
+    let (code, err, rows) = report_rows(&d, &[]);
+    assert_eq!(code, Some(0), "{err}");
+    for (f, worst) in [("14.5", -9.0 - 14.5), ("1000000", -9.0 - 1e6)] {
+        let r = row(&rows, &[("beta", "-50"), ("fall_penalty", f)]);
+        assert_eq!(num(r, "n_diverged"), 3.0, "{r:?}");
+        assert_eq!(num(r, "quantile_mean"), worst, "F = {f}: {r:?}");
+        assert_eq!(num(r, "mean_mean"), worst, "F = {f}: {r:?}");
+    }
+    // Chain keys set in config: (not defaults) give the chain's bound, not "unknown".
+    let d = train(
+        t.path(),
+        "c",
+        &format!(
+            "name: c\nconfig:\n  env: risky_chain\n  chain_length: 6\n  fall_prob: 0.2\n  \
+             fall_penalty: 20.0\n  {DIVERGING}grid:\n  beta: [-50.0, 0.0]\n  seeds: 3\n\
+             test:\n  episodes: 50\n"
+        ),
+    );
+    // Its resolved grid.yaml reads back: the dataset is complete and resumes as such.
+    let o = rsem(&["status", &d]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let (code, err, rows) = report_rows(&d, &[]);
+    assert_eq!(code, Some(0), "{err}");
+    let r = row(&rows, &[("beta", "-50")]);
+    assert_eq!(num(r, "n_diverged"), 3.0, "{r:?}");
+    assert_eq!(num(r, "quantile_mean"), -5.0 - 20.0, "{r:?}");
+}
+
+#[test]
+fn a_dataset_in_which_every_run_diverged_is_reported_as_worst() {
+    let t = tempfile::tempdir().unwrap();
+    let d = train(
+        t.path(),
+        "all",
+        &format!(
+            "name: all\nconfig:\n  env: risky_chain\n  {DIVERGING}grid:\n  beta: [-50.0, -40.0]\n  \
+             seeds: 2\ntest:\n  episodes: 30\n"
+        ),
+    );
+    let (code, err, rows) = report_rows(&d, &[]);
+    assert_eq!(code, Some(0), "{err}");
+    for b in ["-50", "-40"] {
+        let r = row(&rows, &[("beta", b)]);
+        assert_eq!(num(r, "n_diverged"), 2.0, "{r:?}");
+        assert_eq!(num(r, "n_test_episodes"), 30.0, "{r:?}");
+        assert_eq!(num(r, "quantile_mean"), -9.0 - 14.5, "{r:?}");
+    }
+    // Dropped, they are counted and nothing is estimated from no runs (NA, not a number).
+    let (code, err, rows) = report_rows(&d, &["--diverged", "drop"]);
+    assert_eq!(code, Some(0), "{err}");
+    let r = row(&rows, &[("beta", "-50")]);
+    assert_eq!(
+        (num(r, "n_seeds"), num(r, "n_diverged")),
+        (0.0, 2.0),
+        "{r:?}"
+    );
+    assert_eq!(r["quantile_mean"], "", "{r:?}");
 }

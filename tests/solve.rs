@@ -168,3 +168,33 @@ fn exact_distribution_matches_monte_carlo_of_the_soa_environment() {
         );
     }
 }
+
+/// CE_β of a lottery tends to its mean as β → 0 from either side, with the series
+/// μ + β·σ²/2 + β²·κ₃/6 + …: here μ = −1.5, σ² = 0.75, κ₃ = −0.75.
+#[test]
+fn certainty_equivalent_is_continuous_at_beta_zero() {
+    use rsem::solve::certainty_equivalent;
+    let lottery = [(0.25, -3.0), (0.75, -1.0)];
+    assert_eq!(certainty_equivalent(&lottery, 0.0), -1.5);
+    let mut b = 1e-3;
+    while b > 1e-300 {
+        for beta in [b, -b] {
+            let ce = certainty_equivalent(&lottery, beta);
+            let series = -1.5 + beta * 0.75 / 2.0;
+            assert!(
+                (ce - series).abs() <= beta * beta + 4.0 * f64::EPSILON,
+                "β {beta}: {ce} vs {series}"
+            );
+        }
+        b /= 7.0;
+    }
+    // Far from 0, the log-sum-exp form: the closed form, and no overflow at |β|·v ≈ 1e4.
+    for beta in [-1.0f64, -0.7, 0.7, 3.0] {
+        let direct = (0.25 * (-3.0 * beta).exp() + 0.75 * (-beta).exp()).ln() / beta;
+        let ce = certainty_equivalent(&lottery, beta);
+        assert!((ce - direct).abs() < 1e-14, "β {beta}: {ce} vs {direct}");
+    }
+    let far = [(0.5, -10000.0), (0.5, 0.0)];
+    assert!((certainty_equivalent(&far, 1.0) + 2f64.ln()).abs() < 1e-9);
+    assert!((certainty_equivalent(&far, -1.0) - (-10000.0 + 2f64.ln())).abs() < 1e-9);
+}

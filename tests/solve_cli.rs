@@ -49,7 +49,7 @@ fn rsem_solve_prints_the_exact_policies_and_writes_readable_parquet() {
     let g = grid_file(
         t.path(),
         "chain.yaml",
-        "name: chain\nconfig:\n  env: risky_chain\ngrid:\n  beta: [-0.3, 0.0, 0.3]\n",
+        "name: chain\nconfig:\n  env: risky_chain\n  gamma: 1.0\ngrid:\n  beta: [-0.3, 0.0, 0.3]\n",
     );
     let out = t.path().join("o");
     let o = rsem(&["solve", &g, "--out", &out.display().to_string()]);
@@ -246,4 +246,126 @@ fn default_chain_switch_points_are_the_documented_ones() {
     assert_eq!(pol(-0.3), "WWWWWWWWWW");
     assert_eq!(pol(0.0), "RRRRRWWWWW");
     assert_eq!(pol(0.3), "RRRRRRRRRW");
+}
+
+/// `rsem solve` on a grid of `config` and `betas` (written to `dir`): exit status, stdout.
+fn solve_cli(dir: &Path, config: &str, betas: &str) -> (Option<i32>, String, String) {
+    let g = grid_file(
+        dir,
+        "s.yaml",
+        &format!("name: s\nconfig: {{env: risky_chain, {config}}}\ngrid:\n  beta: [{betas}]\n"),
+    );
+    let out = dir.join("o");
+    let o = rsem(&["solve", &g, "--out", &out.display().to_string()]);
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout).to_string(),
+        String::from_utf8_lossy(&o.stderr).to_string(),
+    )
+}
+
+/// The switch points `rsem solve` printed, as (β as printed, the changes).
+fn printed_switches(stdout: &str) -> Vec<(String, String)> {
+    stdout
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("beta = "))
+        .map(|l| {
+            let (b, what) = l.split_once("  ").unwrap();
+            (b.to_string(), what.trim().to_string())
+        })
+        .collect()
+}
+
+/// Tiny |β| is β = 0's problem: its optimum (RRRRRWWWWW) and CE → the mean −9.2845, from
+/// both sides down to 1e-300, with no switch point in between. A CE computed as
+/// (1/β)·log Σ p e^{βv} divides the rounding of Σ p by β: +11.10 at β = 1e-17.
+#[test]
+fn tiny_beta_has_the_expected_return_optimum_on_both_sides() {
+    let t = tempfile::tempdir().unwrap();
+    let tiny = [1e-300, 1e-100, 1e-30, 1e-17, 1e-14, 1e-12, 1e-9];
+    let betas: Vec<String> = tiny
+        .iter()
+        .flat_map(|b| [format!("{b:e}"), format!("{:e}", -b)])
+        .chain(["0.0".to_string()])
+        .collect();
+    let (code, out, err) = solve_cli(t.path(), "gamma: 1.0", &betas.join(", "));
+    assert_eq!(code, Some(0), "{err}");
+    let rows: Vec<&str> = out
+        .lines()
+        .filter(|l| l.trim_start().starts_with(['-', '0', '1']))
+        .collect();
+    assert_eq!(rows.len(), 15, "{out}");
+    for r in rows {
+        let cols: Vec<&str> = r.split_whitespace().collect();
+        assert_eq!(cols[1], "RRRRRWWWWW", "{r}");
+        assert_eq!(cols[2], "-9.2845", "mean: {r}");
+        assert_eq!(cols[4], "-9.2845", "CE: {r}");
+    }
+    assert!(out.contains(": 0\n"), "no switch point expected: {out}");
+    // The written CE is the mean to within the series' β·σ²/2 term, on both sides.
+    let (_, batches, _) = read(&t.path().join("o/exact.parquet"));
+    let col = |name: &str| -> Vec<f64> {
+        batches
+            .iter()
+            .flat_map(|b| {
+                b.column_by_name(name)
+                    .unwrap()
+                    .as_primitive::<Float64Type>()
+                    .values()
+                    .to_vec()
+            })
+            .collect()
+    };
+    let (beta, mean, ce) = (col("beta"), col("mean"), col("ce"));
+    for i in 0..beta.len() {
+        assert!(
+            (ce[i] - mean[i]).abs() <= 10.0 * beta[i].abs() + 1e-13,
+            "β {}: ce {} mean {}",
+            beta[i],
+            ce[i],
+            mean[i]
+        );
+    }
+}
+
+/// n = 5, p = 0.02, F = 50: four switches crowd into [−0.004, −0.0008] (one scan interval
+/// of a linear scan of [−2, 2]); for β > 0 running is strictly better at positions 0–3
+/// (a fall that comes earlier costs fewer steps, so the earlier run dominates), even where
+/// the two actions' CEs differ by 10⁻⁴⁰ of their value and f64 cannot order them.
+#[test]
+fn every_switch_point_is_found_and_none_is_invented() {
+    let t = tempfile::tempdir().unwrap();
+    let steep = "gamma: 1.0, chain_length: 5, fall_prob: 0.02, fall_penalty: 50.0";
+    for (range, hi) in [("-2.0, 2.0", "2.0"), ("-2.0, 300.0", "300.0")] {
+        let (code, out, err) = solve_cli(t.path(), steep, range);
+        assert_eq!(code, Some(0), "{err}");
+        let want: Vec<(String, String)> = [-0.003654, -0.002662, -0.001725, -0.000839]
+            .iter()
+            .enumerate()
+            .map(|(k, b)| (format!("{b:+.6}"), format!("position {k}: walk -> run")))
+            .collect();
+        assert_eq!(printed_switches(&out), want, "{out}");
+        assert!(out.contains(&format!("{hi:>10}  RRRRW")), "{out}");
+    }
+    // The defaults: the nine documented switches and nothing at large β (|β| up to 1000).
+    for range in ["-0.3, 2.0", "-1000.0, 1000.0"] {
+        let (code, out, err) = solve_cli(t.path(), "gamma: 1.0", range);
+        assert_eq!(code, Some(0), "{err}");
+        let sw = printed_switches(&out);
+        assert_eq!(sw.len(), 9, "{out}");
+        assert_eq!(sw[8].0, "+0.051168", "{out}");
+    }
+}
+
+/// The exact optimum is that of the undiscounted return; a discounted grid is refused
+/// (exit 2, naming `gamma`, nothing written) rather than solved for another criterion.
+#[test]
+fn rsem_solve_refuses_a_discounted_grid() {
+    let t = tempfile::tempdir().unwrap();
+    for gamma in ["gamma: 0.99", "gamma: 0.5", "max_steps: 200"] {
+        let (code, _, err) = solve_cli(t.path(), gamma, "0.0");
+        assert_eq!(code, Some(2), "{gamma}: {err}");
+        assert!(err.contains("gamma"), "{err}");
+        assert!(!t.path().join("o").exists());
+    }
 }

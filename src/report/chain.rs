@@ -81,22 +81,6 @@ pub fn is_chain_dataset(dir: &Path) -> bool {
         if g.runs().next().is_some_and(|r| r.config.env == EnvKind::RiskyChain))
 }
 
-/// The worst return one test episode of a risky_chain run can have (for `--diverged
-/// worst`): with m = min(n, max_steps) steps at most, −(m − 1) − F (a fall on the last
-/// possible step) or −m (walking to the end or truncation), whichever is lower.
-pub fn worst_chain_return(c: &Chain, max_steps: u32) -> f64 {
-    let m = c.chain_length.min(max_steps) as f64;
-    (-(m - 1.0) - c.fall_penalty).min(-m)
-}
-
-/// The lowest [`worst_chain_return`] over the runs of the dataset in `dir`.
-pub fn dataset_worst_return(dir: &Path) -> Result<f64> {
-    Ok(run_configs(dir)?
-        .values()
-        .map(|c| worst_chain_return(&c.chain, c.max_steps))
-        .fold(f64::INFINITY, f64::min))
-}
-
 /// The default `--threshold` of a risky_chain dataset: −n of its chain, so that
 /// `count_below` counts the falls (a completed episode returns ≥ −n, a fall < −n when
 /// F > 1).

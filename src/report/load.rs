@@ -836,12 +836,6 @@ pub fn load(dir: &Path) -> Result<Dataset> {
             Ok(())
         })?;
     }
-    if series.is_empty() {
-        bail!(
-            "{}: test_returns contains no rows of non-diverged runs",
-            dir.display()
-        );
-    }
 
     // ---- train curves ----
     // Diverged runs whose axes the runs table does not give: take them from
@@ -951,8 +945,18 @@ pub fn load(dir: &Path) -> Result<Dataset> {
     }
     diverged.sort_by_key(|r| r.run_id);
     missing.sort_by_key(|r| r.run_id);
+    if runs.is_empty() && diverged.is_empty() {
+        bail!(
+            "{}: test_returns contains no rows of non-diverged runs",
+            dir.display()
+        );
+    }
     let mut models: Vec<ModelInfo> = models.into_values().collect();
     models.sort_by_key(|m| m.index);
+    if models.is_empty() {
+        // Every run diverged: no test row names a model, so take them from the grid.
+        models = grid_models(dir);
+    }
 
     Ok(Dataset {
         dir: dir.to_path_buf(),
@@ -970,6 +974,30 @@ pub fn load(dir: &Path) -> Result<Dataset> {
         skipped_rows,
         orphan_parts: orphans,
     })
+}
+
+/// The test models of the dataset's grid (its first run's), for a dataset without a test
+/// row to read them from; none without a readable `DIR/grid.yaml`.
+fn grid_models(dir: &Path) -> Vec<ModelInfo> {
+    let Ok(Some((_, grid))) = crate::store::read_grid_yaml(dir) else {
+        return Vec::new();
+    };
+    let Some(run) = grid.runs().next() else {
+        return Vec::new();
+    };
+    run.config
+        .test_models
+        .iter()
+        .enumerate()
+        .map(|(i, m)| ModelInfo {
+            index: i as u32,
+            length: m.length,
+            masspole: m.masspole,
+            masscart: m.masscart,
+            force_mag: m.force_mag,
+            length_only: m.convention == crate::cartpole::Convention::LengthOnly,
+        })
+        .collect()
 }
 
 /// The committed `policy` table of a dataset (risky_chain): run_id → π(run | state) for

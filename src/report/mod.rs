@@ -10,6 +10,7 @@
 //! * [`table`] — per-run statistics, across-seed aggregation, paired
 //!   comparisons with β = 0, and the printed / CSV / JSON tables.
 //! * [`render`] — the figures and `report.md`.
+//! * [`worst`] — how diverged runs are scored (each by its own worst return).
 //!
 //! # Input
 //!
@@ -23,7 +24,7 @@
 //! order and any part file; a run's test returns are ordered by
 //! `test_episode`, its training returns by `episode`. Runs with status
 //! `diverged` have no test returns: with `--diverged worst` (default) each
-//! enters its group as the worst possible outcome ([`worst_return`] on
+//! enters its group as the worst possible outcome ([`worst_returns`] on
 //! every test episode, under every test model) so paired comparisons keep
 //! every seed; with `--diverged drop` it is only counted (`n_diverged`).
 //!
@@ -133,10 +134,12 @@ pub mod plot;
 pub mod render;
 pub mod stats;
 pub mod table;
+pub mod worst;
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
+use worst::worst_returns;
 
 pub use table::{GroupRow, Paired};
 
@@ -164,7 +167,7 @@ pub struct ReportOptions {
     /// How diverged runs enter the statistics (`--diverged`).
     pub diverged: Diverged,
     /// Worst possible return of one test episode (`--worst-return`); `None`
-    /// = the environment's, see [`worst_return`].
+    /// = each run's own, see [`worst_returns`].
     pub worst_return: Option<f64>,
     /// Numeric axis of the axis figure (`--x`); `None` = β when the dataset
     /// has at least [`AUTO_AXIS_MIN`] β values.
@@ -189,7 +192,7 @@ impl ReportOptions {
 /// How diverged runs enter the statistics.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Diverged {
-    /// Scored as the worst possible outcome: return [`worst_return`] on
+    /// Scored as the worst possible outcome: return [`worst_returns`] on
     /// every test episode, under every test model (the default), so paired
     /// comparisons keep every seed and no survivorship bias arises.
     Worst,
@@ -238,39 +241,6 @@ pub fn return_unit(ds: &load::Dataset) -> &'static str {
     } else {
         ""
     }
-}
-
-/// The worst possible return of one test episode, used to score diverged
-/// runs: `--worst-return` if given; otherwise the environment's minimum
-/// possible return: 0 for cart-pole (+1 per step, so no episode returns
-/// less than 0). Another environment must record its minimum possible
-/// return in the dataset (`min_return` in `rsem.config`, top level or
-/// `base`) or be given `--worst-return`; without either this is an error
-/// under `--diverged worst` rather than a silent guess.
-pub fn worst_return(ds: &load::Dataset, opts: &ReportOptions) -> Result<f64> {
-    if let Some(w) = opts.worst_return {
-        return Ok(w);
-    }
-    let recorded = ds.config.as_ref().and_then(|c| {
-        c.get("min_return")
-            .or(c.get("base").and_then(|b| b.get("min_return")))
-            .and_then(|v| v.as_f64())
-    });
-    if let Some(w) = recorded {
-        return Ok(w);
-    }
-    if is_cartpole(ds) {
-        return Ok(0.0);
-    }
-    if chain::is_chain_dataset(&ds.dir) {
-        return chain::dataset_worst_return(&ds.dir);
-    }
-    bail!(
-        "{}: the worst possible return of environment `{}` is unknown: pass --worst-return \
-         VALUE or --diverged drop",
-        ds.dir.display(),
-        env_name(ds).unwrap_or_default()
-    )
 }
 
 impl Default for ReportOptions {
@@ -352,7 +322,7 @@ fn header(
     opts: &ReportOptions,
     grouping: &table::Grouping,
     s: &ReportSummary,
-    worst: Option<f64>,
+    worst: Option<&worst::Worst>,
 ) -> String {
     let mut gr = if grouping.axes.is_empty() {
         "none".to_string()
@@ -380,11 +350,11 @@ fn header(
 }
 
 /// The header line saying how diverged runs are scored.
-fn diverged_line(opts: &ReportOptions, worst: Option<f64>) -> String {
+fn diverged_line(opts: &ReportOptions, worst: Option<&worst::Worst>) -> String {
     let ce: Vec<String> = opts.ce_betas.iter().map(|b| table::fmt_plain(*b)).collect();
     let d = match (opts.diverged, worst) {
         (Diverged::Worst, Some(w)) => {
-            format!("worst (return {} per test episode)", table::fmt_plain(w))
+            format!("worst (return {} per test episode)", w.describe())
         }
         (Diverged::Worst, None) => "worst (no diverged runs)".to_string(),
         (Diverged::Drop, _) => "drop (left out, counted per group)".to_string(),
@@ -430,13 +400,15 @@ fn incomplete_warning(dir: &Path) -> Option<String> {
 
 pub fn run_report(opts: &ReportOptions) -> Result<ReportSummary> {
     validate(opts)?;
+    worst::check_one_environment(&opts.dir)?;
     let ds = load::load(&opts.dir)?;
     let grouping = table::grouping(&ds, &opts.by, opts.x_axis.as_deref())?;
     let worst = match opts.diverged {
-        Diverged::Worst if !ds.diverged.is_empty() => Some(worst_return(&ds, opts)?),
-        Diverged::Worst => worst_return(&ds, opts).ok(),
+        Diverged::Worst if !ds.diverged.is_empty() => Some(worst_returns(&ds, opts.worst_return)?),
+        Diverged::Worst => worst_returns(&ds, opts.worst_return).ok(),
         Diverged::Drop => None,
     };
+    let worst = worst.as_ref();
     let stats_list = table::stat_list(opts);
     let groups = table::build_groups(&ds, &grouping, opts, &stats_list, worst);
     let rows = table::aggregate(&groups, &grouping, opts, stats_list.len());

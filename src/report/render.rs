@@ -342,7 +342,7 @@ pub fn figures(
     rows: &[GroupRow],
     opts: &ReportOptions,
     stats_list: &[Stat],
-    worst: Option<f64>,
+    worst: Option<&super::worst::Worst>,
     out_dir: &Path,
 ) -> Result<Vec<FigureFile>> {
     plot::ensure_font()?;
@@ -458,7 +458,7 @@ pub fn figures(
                         .iter()
                         .map(|&v| f64::from(v))
                         .collect(),
-                    None => vec![worst.unwrap_or(f64::NAN); m.n],
+                    None => vec![worst.map_or(f64::NAN, |w| w.of(m.run_id)); m.n],
                 })
                 .collect();
             let med = stats::median(&pooled);
@@ -912,7 +912,7 @@ pub fn settings_json(
     ds: &Dataset,
     g: &Grouping,
     s: &ReportSummary,
-    worst: Option<f64>,
+    worst: Option<&super::worst::Worst>,
 ) -> String {
     let v = serde_json::json!({
         "dataset": opts.dir.display().to_string(),
@@ -930,7 +930,7 @@ pub fn settings_json(
         "n_diverged": s.n_diverged,
         "n_missing": s.n_missing,
         "diverged": opts.diverged.name(),
-        "worst_return": worst,
+        "worst_return": worst.and_then(|w| w.uniform),
         "ce_beta": opts.ce_betas,
         "rsem_version": env!("CARGO_PKG_VERSION"),
         "dataset_rsem_version": ds.version,
@@ -946,7 +946,7 @@ pub fn report_md(
     s: &ReportSummary,
     tables: &str,
     figs: &[FigureFile],
-    worst: Option<f64>,
+    worst: Option<&super::worst::Worst>,
 ) -> String {
     let mut md = String::new();
     let sig = opts.sigma;
@@ -1008,7 +1008,7 @@ pub fn report_md(
             (Diverged::Worst, Some(w)) => format!(
                 "scored as the worst outcome (return {} on every test episode) and kept in \
                  every statistic and pairing (`--diverged worst`)",
-                table::fmt_plain(w)
+                w.describe()
             ),
             (Diverged::Worst, None) => "none to score (`--diverged worst`)".to_string(),
             (Diverged::Drop, _) => {

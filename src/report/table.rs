@@ -357,15 +357,16 @@ fn own_beta(ds: &Dataset, axes: &[AxisValue]) -> f64 {
 ///
 /// With `worst = Some(w)` (`--diverged worst`), every diverged run with
 /// known axis values enters its group as a member whose test returns are
-/// `w` on every test episode, under every test model; the number of test
-/// episodes is the largest of any used run under that model. With `None`
+/// its own worst return ([`super::worst::Worst::of`]) on every test episode, under every
+/// test model; the number of test episodes is the largest of any used run under that
+/// model (its configured count when no run was tested under it). With `None`
 /// (`--diverged drop`) diverged runs are only counted.
 pub fn build_groups(
     ds: &Dataset,
     g: &Grouping,
     opts: &ReportOptions,
     stats_list: &[Stat],
-    worst: Option<f64>,
+    worst: Option<&super::worst::Worst>,
 ) -> Vec<Group> {
     let seed_idx = ds.axes.iter().position(|a| a == "seed").unwrap();
     let pair_idx: Vec<usize> = (0..ds.axes.len())
@@ -402,7 +403,8 @@ pub fn build_groups(
             *diverged.entry(key_axes(ax)).or_default() += 1;
             if worst.is_some() {
                 for m in &ds.models {
-                    if n_test.get(&m.index).copied().unwrap_or(0) == 0 {
+                    let known = worst.and_then(|w| w.episodes(d.run_id)).unwrap_or(0);
+                    if n_test.get(&m.index).copied().unwrap_or(0) == 0 && known == 0 {
                         continue;
                     }
                     let key = GroupKey {
@@ -440,8 +442,14 @@ pub fn build_groups(
                         }
                         None => {
                             let d = &ds.diverged[ti];
-                            let n = n_test[&m];
-                            (d.axes.as_ref().unwrap(), d.run_id, vec![worst.unwrap(); n])
+                            let w = worst.expect("diverged members only under --diverged worst");
+                            let n = n_test.get(&m).copied().unwrap_or(0);
+                            let n = if n > 0 {
+                                n
+                            } else {
+                                w.episodes(d.run_id).unwrap_or(0)
+                            };
+                            (d.axes.as_ref().unwrap(), d.run_id, vec![w.of(d.run_id); n])
                         }
                     };
                     let (st, moving) = run_stats(&xs, own_beta(ds, axes), stats_list, opts);
