@@ -232,7 +232,7 @@ md += [f"| {a} | {b / 1e6:.2f} M | {d} |" for a, b, _, d in rows]
 md += ["", "| peer | peer env-steps/s | rsem / peer | note |", "| --- | ---: | ---: | --- |"]
 md += [f"| {a} | {'' if b is None else f'{b / 1e6:.3f} M'} | {'' if c is None else f'{c:,.1f}×'} | {d} |" for a, b, c, d in lines]
 jax = next((p for p in peers if p["peer"] == "jax_vmap" and "skipped" not in p), None)
-goals = ["", "Throughput goals (issue 12), all from this run:", ""]
+goals = ["", "Throughput goals, all from this run:", ""]
 if jax:
     jax_s = jax["train_s"] + jax["test_s"]
     jsps = jax.get("real_steps_per_s") or jax.get("steps_per_s")

@@ -12,7 +12,7 @@ other load), a pack step costs the same whatever number of its lanes is alive, r
 written by a writer thread off the trainers (its CPU is not modelled).
 
 Policies:
-- `queues`: the scheduler before issue 12's tail work: each pack key's runs split round-robin
+- `queues`: the earlier scheduler, without the tail hand-over: each pack key's runs split round-robin
   into q = max(1, min(threads, n/32), ceil(n/1024)) fixed queues of 16 lane slots, one per
   rayon task; a queue's lanes go idle once it is empty.
 - `pool`: one shared agent pool per pack key; every thread runs packs that draw from it;

@@ -3,7 +3,7 @@
 //! `cargo bench --bench throughput` measures; `cargo bench --bench throughput -- --test`
 //! (CI's quick mode) runs every benchmark once, with the sweep reduced to a small grid so
 //! it stays cheap. Nothing here asserts a timing. Throughputs are in elements/s where an
-//! element is one real env-step (alive transition) or lane-step — the README's units —
+//! element is one real env-step (alive transition) or lane-step — the units of docs/performance.md —
 //! except `sweep/*/runs`, which counts runs.
 //!
 //! Benchmarks (every kernel runs on the dispatched ISA path, `RSEM_ISA` forces one):
@@ -20,7 +20,7 @@
 //! - `store/commit_parts_of_50`: the writer's work for the paper grid's records (trained once,
 //!   outside the measurement): `Dataset::commit` in parts of 50 runs into a fresh dataset,
 //!   then `Dataset::finalize`, per run. On a machine whose every core trains, this CPU is
-//!   taken from the trainers (the README's 2-thread efficiency).
+//!   taken from the trainers (the 2-thread efficiency of docs/performance.md).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use rsem::cartpole::{reset_state, step_batches_on, Batch, LanePhysics, Physics};

@@ -5,7 +5,7 @@ compute the headline tail table independently of rsem.
     python experiments/analysis.py DIR                 # contract check + headline table
     python experiments/analysis.py DIR --compare       # ... and compare with DIR/report/summary.csv
 
-The contract (README, "Dataset"): `pl.read_parquet("DIR/test_returns/*.parquet")`,
+The contract (docs/dataset.md): `pl.read_parquet("DIR/test_returns/*.parquet")`,
 `pd.read_parquet("DIR/test_returns")` and DuckDB's `read_parquet('DIR/test_returns/*.parquet')`
 return the same runs x models x test-episodes rows with the same values and types (beta a
 float, seed an unsigned integer). The headline statistics use the paper's definition of the

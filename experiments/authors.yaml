@@ -3,7 +3,7 @@
 # constant learning rate x 10 seeds, 2000 training episodes (200 train loops x 10 epochs),
 # 200-step cap, then 1000 sampled test episodes (100 loops x 10) under each of 7 pole
 # half-lengths 0.5 + {-0.3, ..., +0.3}. (The script itself is not in this repository; the
-# settings below are as issue 10 and its draft describe it.)
+# settings below are as the study's specification describes it.)
 #
 # What is theirs and what is ours:
 # - theirs: beta and lr grids, constant step size (a_outer = a_inner = 0), Adam, one episode

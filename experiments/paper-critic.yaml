@@ -1,4 +1,4 @@
-# The fair test of the paper's tail claim (issue 9): the paper grid with a learned
+# The fair test of the paper's tail claim: the paper grid with a learned
 # state-value baseline V_phi(s) (baseline: critic, an MLP 4-16-1 with its own Adam, fitted
 # to the E-step targets e^{beta R_t} / R_t of each sample after it has served as that
 # sample's baseline). Unlike a per-episode standardised baseline, a critic keeps beta's

@@ -1,5 +1,5 @@
-# The risky_chain study (issue 13): does risk-sensitive REINFORCE as EM learn the exact
-# risk-sensitive optimum? β straddles the defaults' switch points (README, "risky_chain");
+# The risky_chain study: does risk-sensitive REINFORCE as EM learn the exact
+# risk-sensitive optimum? β straddles the defaults' switch points (docs/environments.md);
 # gamma 1 because the exact solver's criterion (`rsem solve`) is the undiscounted return.
 #   rsem solve experiments/risky-chain.yaml --out results/risky-chain   # the exact answer
 #   rsem run   experiments/risky-chain.yaml --out results/risky-chain   # what learning did

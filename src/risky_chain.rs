@@ -12,8 +12,8 @@
 //!
 //! Running saves steps but risks the fall: the risk-neutral optimum runs far from the goal
 //! and walks near it; a risk-averse (β < 0) agent walks from further out, a risk-seeking
-//! (β > 0) one runs closer in (README, "risky_chain and rsem solve", for the switch points
-//! of the defaults). With F > n a fall is worse than every completed episode (returns ≥ −n),
+//! (β > 0) one runs closer in (`docs/environments.md` lists the switch points of the
+//! defaults). With F > n a fall is worse than every completed episode (returns ≥ −n),
 //! so falling is never a way out of step costs for β ≥ 0.
 //!
 //! Observation (x = pos/n, d = n − pos, the steps still to walk):
@@ -47,7 +47,7 @@ pub struct Chain {
 
 impl Default for Chain {
     /// n = 10, p = 0.1, F = 14.5: the exact optimum changes with β at nine points inside
-    /// [−0.24, 0.06], none near 0 (README); F is not an integer so that no return of a
+    /// [−0.24, 0.06], none near 0 (`rsem solve`); F is not an integer so that no return of a
     /// completed episode ties with a fall's and no position is a tie at β = 0.
     fn default() -> Self {
         Chain {

@@ -17,8 +17,8 @@
 //! kernels avoid what LLVM cannot keep in vector registers at baseline: libm calls
 //! ([`crate::real::rint_f32`] instead of `round_ties_even`), saturating float→int casts
 //! ([`crate::real::int_of_integral_f32`] instead of `as i32`, which is scalarised on every
-//! x86 level) and outlined `array::from_fn` helpers. Measured with `benches/isa.sh` on a
-//! 2-core AVX-512 Xeon: portable ≈ 1.5× the AVX2 CPU time, AVX-512 ≈ 0.75× (README).
+//! x86 level) and outlined `array::from_fn` helpers. `benches/isa.sh` measures the paths
+//! against each other (its results: `results/bench/`, `docs/performance.md`).
 //!
 //! `RSEM_ISA=portable|avx2|avx512` forces a path (benchmarks and tests use it); a path the
 //! CPU lacks falls back to the best available one.

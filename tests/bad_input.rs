@@ -1,4 +1,4 @@
-//! Bad input through the binary (issue 11, items 3, 5–10): every case exits 2, names the
+//! Bad input through the binary: every case exits 2, names the
 //! file with a line and column where it is a grid, and writes nothing.
 
 mod common;

@@ -478,7 +478,7 @@ fn parquet_footers_carry_version_axes_and_resolved_config() {
     ok(&out);
 }
 
-/// Issue 9 item 5: eq. 9 weighting with one episode per iteration gives every step the
+/// Eq. 9 weighting with one episode per iteration gives every step the
 /// same weight, which a batch baseline removes, so such runs cannot learn: refused at the
 /// edge (exit 2, the file, the run and the reason, nothing written). With N = 2 the same
 /// keys are accepted, and so is trajectory + normalize + N = 1 (`normalize` is a constant
@@ -525,7 +525,7 @@ fn trajectory_weighting_with_one_episode_and_a_batch_baseline_is_refused() {
     }
 }
 
-/// Issue 12 item 6: the run summary prints the training lane occupancy, and runs.parquet's
+/// The run summary prints the training lane occupancy, and runs.parquet's
 /// footer records the same value as `rsem.lane_occupancy` (a fraction in (0, 1]); a later
 /// invocation that trains nothing keeps it.
 #[test]

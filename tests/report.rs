@@ -1038,7 +1038,7 @@ fn invalid_ce_beta_is_an_error() {
         .contains("--ce-beta"));
 }
 
-/// A dataset with a `length_only` test model (issue 10): the loader reads its
+/// A dataset with a `length_only` test model: the loader reads its
 /// `model_convention` column, keeps it apart from the consistent model of the same length
 /// and labels it (datasets without the column read as before: every golden test above).
 #[test]

@@ -60,7 +60,7 @@ fn schemas_match_golden_file() {
         std::fs::read_to_string(path).expect("golden file exists (RSEM_BLESS=1 to create)");
     assert_eq!(
         text, golden,
-        "schema changed; if deliberate, rerun with RSEM_BLESS=1 and update the README"
+        "schema changed; if deliberate, rerun with RSEM_BLESS=1 and update docs/dataset.md"
     );
 }
 

@@ -212,7 +212,7 @@ fn rsem_solve_refuses_a_cartpole_grid() {
 }
 
 /// The defaults (n = 10, p = 0.1, F = 14.5) switch at nine βs in [−0.3, 0.3], each one
-/// position from walk to run as β grows (values as documented in the README).
+/// position from walk to run as β grows (values as documented in `docs/environments.md`).
 #[test]
 fn default_chain_switch_points_are_the_documented_ones() {
     let c = Chain::default();

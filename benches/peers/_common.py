@@ -25,7 +25,7 @@ from importlib import metadata
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
-# The paper protocol (see experiments/paper.yaml and the README's grid reference).
+# The paper protocol (see experiments/paper.yaml and docs/grid.md).
 HORIZON = 200
 HIDDEN = 16
 LR = 0.01

@@ -1,5 +1,5 @@
-//! The Parquet tables of `rsem solve` (issue 13; README, "risky_chain: an environment where β
-//! must matter"): `exact.parquet`, one row per (problem, β, position) with the optimal
+//! The Parquet tables of `rsem solve` (`docs/dataset.md`; the environment in
+//! `docs/environments.md`): `exact.parquet`, one row per (problem, β, position) with the optimal
 //! action of [`crate::solve`] and the policy's summary (mean, σ-quantile, CE_β of eq. 5),
 //! and `exact_returns.parquet`, one row per (problem, β, return value) of the policy's exact
 //! return distribution. zstd, with the same footer metadata as the dataset tables.
