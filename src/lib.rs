@@ -27,3 +27,4 @@ pub mod solve;
 
 pub mod store;
 pub mod sweep;
+pub mod tabular;

@@ -198,3 +198,155 @@ fn certainty_equivalent_is_continuous_at_beta_zero() {
     assert!((certainty_equivalent(&far, 1.0) + 2f64.ln()).abs() < 1e-9);
     assert!((certainty_equivalent(&far, -1.0) - (-10000.0 + 2f64.ln())).abs() < 1e-9);
 }
+
+mod exact_evaluation {
+    use super::*;
+    use rsem::solve::policy_distribution;
+    use rsem::tabular::{evaluate, greedy, is_optimal, return_distribution, Tabular};
+
+    fn deterministic(run: Vec<bool>) -> impl Fn(usize, usize) -> f64 {
+        move |s, a| if run[s] == (a == 1) { 1.0 } else { 0.0 }
+    }
+
+    /// A deterministic policy's distribution is the solver's, atom for atom.
+    #[test]
+    fn deterministic_policies_have_the_solvers_distribution() {
+        for (c, ms) in [
+            (Chain::default(), 200),
+            (Chain::default(), 6),
+            (
+                Chain {
+                    chain_length: 7,
+                    fall_prob: 0.3,
+                    fall_penalty: 3.0,
+                },
+                200,
+            ),
+        ] {
+            for b in [-0.3, -0.01, 0.0, 0.05, 0.3] {
+                let s = solve(&c, ms, b, 0.05);
+                let d = return_distribution(&c, &deterministic(s.run.clone()), ms);
+                let (want, _) = policy_distribution(&c, ms, |x, _| s.run[x]);
+                assert_eq!(d.atoms.len(), want.len(), "β {b}");
+                for (x, y) in d.atoms.iter().zip(&want) {
+                    assert_eq!(x.0, y.0);
+                    assert!((x.1 - y.1).abs() < 1e-15, "β {b}: {x:?} vs {y:?}");
+                }
+                let v = evaluate(&c, &deterministic(s.run.clone()), ms, b, 0.05);
+                let (mean, q, ce) = rsem::solve::dist_stats(&want, b, 0.05);
+                assert!(
+                    (v.ce - ce).abs() < 1e-12 && (v.mean - mean).abs() < 1e-12,
+                    "β {b}"
+                );
+                assert_eq!(v.quantile, q);
+                // A stationary optimum is the policy evaluated here: it attains the optimum.
+                if s.stationary {
+                    assert!((v.ce - s.ce).abs() < 1e-12, "β {b}");
+                    assert!(is_optimal(s.ce, v.ce));
+                }
+            }
+        }
+    }
+
+    /// n = 2, p = 0.5, F = 1: π(run | 0) = 0.4, walk at 1. Outcomes: run and fall (0.4·0.5,
+    /// R = −1), run to the goal (0.4·0.5, R = −1), walk then walk (0.6, R = −2).
+    #[test]
+    fn a_stochastic_policy_by_hand() {
+        let c = Chain {
+            chain_length: 2,
+            fall_prob: 0.5,
+            fall_penalty: 1.0,
+        };
+        let pi = |s: usize, a: usize| match (s, a) {
+            (0, 1) => 0.4,
+            (0, _) => 0.6,
+            (_, 0) => 1.0,
+            _ => 0.0,
+        };
+        let d = return_distribution(&c, &pi, 200);
+        assert_eq!(d.atoms.len(), 2);
+        assert_eq!(d.atoms[0].0, -2.0);
+        assert!((d.atoms[0].1 - 0.6).abs() < 1e-15);
+        assert_eq!(d.atoms[1].0, -1.0);
+        assert!((d.atoms[1].1 - 0.4).abs() < 1e-15);
+        assert!((d.fall_prob - 0.2).abs() < 1e-15);
+        let v = evaluate(&c, &pi, 200, 1.0, 0.05);
+        let ce = (0.6 * (-2f64).exp() + 0.4 * (-1f64).exp()).ln();
+        assert!((v.ce - ce).abs() < 1e-14);
+        assert!((v.mean - -1.6).abs() < 1e-15);
+        assert_eq!(v.quantile, -2.0);
+        // Truncated after one step: the walkers end at −1 without reaching the goal.
+        let d = return_distribution(&c, &pi, 1);
+        assert_eq!(d.atoms, vec![(-1.0, 1.0)]);
+        assert_eq!(greedy(&[vec![0.6, 0.4], vec![0.2, 0.8]]), vec![0, 1]);
+    }
+
+    /// Monte Carlo of the SoA environment under a stochastic policy agrees with the exact
+    /// distribution: every atom's frequency within 5 binomial standard errors, the fall
+    /// frequency too, and no return outside the support.
+    #[test]
+    fn a_stochastic_policy_matches_monte_carlo_of_the_soa_environment() {
+        const L: usize = 16;
+        let c = Chain::default();
+        let p_run: Vec<f64> = (0..10).map(|s| 0.1 + 0.08 * s as f64).collect();
+        let pi = |s: usize, a: usize| if a == 1 { p_run[s] } else { 1.0 - p_run[s] };
+        let exact = return_distribution(&c, &pi, 200);
+        let n = 100_000;
+        let (mut rets, mut falls) = (Vec::with_capacity(n), 0usize);
+        let mut draw = stream(11, Purpose::Test, 0);
+        let mut reward = [0.0; L];
+        for batch in 0..n / L {
+            let mut env = <RiskyChain<f32, L> as Env<f32, L>>::new(&c);
+            let mut rngs: [Stream; L] = std::array::from_fn(|_| stream(7, Purpose::Train, 0));
+            for (l, rng) in rngs.iter_mut().enumerate() {
+                env.reset_lane(l, rng, 7, (batch * L + l) as u64);
+            }
+            let mut ret = [0.0f64; L];
+            while env.any_alive() {
+                let right: [bool; L] = std::array::from_fn(|l| {
+                    let s = (env.pos[l].to_f64() as usize).min(9);
+                    rsem::rng::unit_f64(&mut draw) < p_run[s]
+                });
+                env.step(&right, 200, &mut reward);
+                for l in 0..L {
+                    ret[l] += reward[l];
+                }
+            }
+            falls += env.fell.iter().filter(|&&f| f).count();
+            rets.extend_from_slice(&ret);
+        }
+        let n = rets.len() as f64;
+        for &r in &rets {
+            assert!(exact.atoms.iter().any(|a| a.0 == r), "return {r}");
+        }
+        let within = |f: f64, p: f64| (f - p).abs() <= 5.0 * (p * (1.0 - p) / n).sqrt() + 1e-12;
+        for &(r, p) in &exact.atoms {
+            let f = rets.iter().filter(|&&x| x == r).count() as f64 / n;
+            assert!(within(f, p), "return {r}: {f} vs {p}");
+        }
+        assert!(within(falls as f64 / n, exact.fall_prob));
+    }
+
+    /// No policy beats the optimum: CE loss ≥ 0 (to rounding) for random stochastic and
+    /// deterministic policies, at every β; = 0 exactly for the optimum's own actions.
+    #[test]
+    fn the_ce_loss_of_any_policy_is_not_negative() {
+        let c = Chain::default();
+        let mut rng = stream(3, Purpose::Test, 1);
+        for b in [-0.3, -0.1, -0.01, 0.0, 0.01, 0.1, 0.3] {
+            let s = solve(&c, 200, b, 0.05);
+            for _ in 0..40 {
+                let p: Vec<f64> = (0..c.n_states())
+                    .map(|_| rsem::rng::unit_f64(&mut rng))
+                    .collect();
+                let pi = |x: usize, a: usize| if a == 1 { p[x] } else { 1.0 - p[x] };
+                let v = evaluate(&c, &pi, 200, b, 0.05);
+                assert!(s.ce - v.ce >= -1e-12, "β {b}: {} > {}", v.ce, s.ce);
+                let g: Vec<bool> = p.iter().map(|&x| x > 0.5).collect();
+                let vg = evaluate(&c, &deterministic(g.clone()), 200, b, 0.05);
+                assert!(s.ce - vg.ce >= -1e-12, "β {b}");
+                assert_eq!(is_optimal(s.ce, vg.ce), g == s.run || s.ce - vg.ce < 1e-9);
+            }
+        }
+    }
+}
