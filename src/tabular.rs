@@ -216,3 +216,106 @@ pub const OPTIMAL_TOL: f64 = 1e-9;
 pub fn is_optimal(optimum_ce: f64, ce: f64) -> bool {
     optimum_ce - ce <= OPTIMAL_TOL * (1.0 + optimum_ce.abs())
 }
+
+/// The states a policy reaches with positive probability from the start, within
+/// `max_steps` steps.
+pub fn reachable<M: Tabular + ?Sized>(
+    m: &M,
+    pi: &dyn Fn(usize, usize) -> f64,
+    max_steps: u32,
+) -> Vec<bool> {
+    let mut seen = vec![false; m.n_states()];
+    let mut front = vec![m.start()];
+    seen[m.start()] = true;
+    for _ in 1..max_steps {
+        let mut next = Vec::new();
+        for &s in &front {
+            for a in (0..m.n_actions()).filter(|&a| pi(s, a) > 0.0) {
+                for o in m.outcomes(s, a).iter().filter(|o| o.p > 0.0) {
+                    if let Some(s2) = o.next.filter(|&s2| !seen[s2]) {
+                        seen[s2] = true;
+                        next.push(s2);
+                    }
+                }
+            }
+        }
+        if next.is_empty() {
+            break;
+        }
+        front = next;
+    }
+    seen
+}
+
+/// How far one agent's policy is from the exact optimum, exactly.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Gap {
+    /// The agent's stochastic policy π.
+    pub stochastic: PolicyValue,
+    /// Its greedy (arg-max) policy.
+    pub greedy: PolicyValue,
+    /// CE*_β − CE_β(π) and CE*_β − CE_β(greedy): ≥ 0 up to rounding.
+    pub loss_stochastic: f64,
+    pub loss_greedy: f64,
+    /// The greedy policy attains the optimum ([`is_optimal`]: optimal at every state it
+    /// reaches).
+    pub greedy_optimal: bool,
+    /// The greedy policy takes one action everywhere.
+    pub greedy_constant: bool,
+    /// Fraction of the states the greedy policy reaches where its action is the optimum's.
+    pub reachable_agreement: f64,
+}
+
+/// The [`Gap`] of an agent with action probabilities `probs[s][a]` against an optimum of
+/// certainty equivalent `optimum_ce` and actions `optimum` (per state, at the start of an
+/// episode).
+pub fn gap<M: Tabular + ?Sized>(
+    m: &M,
+    probs: &[Vec<f64>],
+    max_steps: u32,
+    beta: f64,
+    sigma: f64,
+    optimum_ce: f64,
+    optimum: &[usize],
+) -> Gap {
+    let pi = |s: usize, a: usize| probs[s][a];
+    let g = greedy(probs);
+    let pg = |s: usize, a: usize| f64::from(u8::from(g[s] == a));
+    let stochastic = evaluate(m, &pi, max_steps, beta, sigma);
+    let greedy_v = evaluate(m, &pg, max_steps, beta, sigma);
+    let reach = reachable(m, &pg, max_steps);
+    let visited = reach.iter().filter(|&&r| r).count();
+    let agree = (0..m.n_states())
+        .filter(|&s| reach[s] && g[s] == optimum[s])
+        .count();
+    Gap {
+        stochastic,
+        greedy: greedy_v,
+        loss_stochastic: optimum_ce - stochastic.ce,
+        loss_greedy: optimum_ce - greedy_v.ce,
+        greedy_optimal: is_optimal(optimum_ce, greedy_v.ce),
+        greedy_constant: g.windows(2).all(|w| w[0] == w[1]),
+        reachable_agreement: agree as f64 / visited.max(1) as f64,
+    }
+}
+
+/// The best policy that takes one action everywhere: its action and CE loss against
+/// `optimum_ce` (the baseline a learned policy must beat to have learned anything state-
+/// dependent).
+pub fn best_constant<M: Tabular + ?Sized>(
+    m: &M,
+    max_steps: u32,
+    beta: f64,
+    sigma: f64,
+    optimum_ce: f64,
+) -> (usize, f64) {
+    (0..m.n_actions())
+        .map(|a| {
+            let pi = move |_: usize, b: usize| f64::from(u8::from(a == b));
+            (a, optimum_ce - evaluate(m, &pi, max_steps, beta, sigma).ce)
+        })
+        .fold(
+            (0, f64::INFINITY),
+            |best, x| if x.1 < best.1 { x } else { best },
+        )
+}

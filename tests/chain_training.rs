@@ -330,6 +330,53 @@ fn check_learned_vs_exact_report(dir: &std::path::Path) {
         assert!(lo <= agree / k + 1e-12 && agree / k <= hi + 1e-12);
     }
     assert_eq!(n_rows, 6);
+    check_exact_gap(dir, &pol);
+}
+
+/// `exact_gap.csv` against the policy table: each agent's greedy policy evaluated by the
+/// solver's own distribution code (not the report's), its CE loss and whether it attains
+/// the optimum; the split of agents adds up; no loss is negative.
+fn check_exact_gap(dir: &std::path::Path, pol: &PolicyRows) {
+    use rsem::solve::{dist_stats, policy_distribution, solve};
+    let csv = std::fs::read_to_string(dir.join("report/exact_gap.csv")).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
+    let c = Chain::default();
+    let mut n_rows = 0;
+    for line in lines {
+        n_rows += 1;
+        let v: Vec<&str> = line.split(',').collect();
+        let num = |n: &str| v[col(n)].parse::<f64>().unwrap();
+        let beta = num("beta");
+        let exact = solve(&c, 200, beta, 0.05);
+        let runs = pol
+            .iter()
+            .find(|((b, bl), _)| b.parse::<f64>().unwrap() == beta && bl == v[col("baseline")])
+            .map(|(_, runs)| runs)
+            .unwrap();
+        let (mut loss, mut optimal) = (0.0, 0.0);
+        for states in runs.values() {
+            let mut s = states.clone();
+            s.sort_by_key(|x| x.0);
+            let g: Vec<bool> = s.iter().map(|x| x.1 > 0.5).collect();
+            let (d, _) = policy_distribution(&c, 200, |x, _| g[x]);
+            let l = exact.ce - dist_stats(&d, beta, 0.05).2;
+            assert!(l >= -1e-12, "β {beta}: loss {l}");
+            loss += l;
+            optimal += f64::from(u8::from(l <= 1e-9 * (1.0 + exact.ce.abs())));
+        }
+        let k = runs.len() as f64;
+        assert!((num("loss_greedy_mean") - loss / k).abs() < 1e-9, "{line}");
+        assert!(
+            (num("share_optimal_mean") - optimal / k).abs() < 1e-12,
+            "{line}"
+        );
+        assert_eq!(num("n_optimal"), optimal, "{line}");
+        assert_eq!(num("n_optimal") + num("n_constant") + num("n_other"), k);
+        assert!(num("loss_stochastic_lo") >= -1e-12 && num("best_constant_loss") >= -1e-12);
+    }
+    assert_eq!(n_rows, 6);
 }
 
 #[test]

@@ -50,6 +50,27 @@ pub struct ChainGroup {
     pub ce: Ci,
     pub quantile: Ci,
     pub mean: Ci,
+    /// The agents' exact distance from the optimum ([`crate::tabular::gap`]).
+    pub gap: GapSummary,
+}
+
+/// A group's exact optimality gaps at the end of training: each agent's stochastic and
+/// greedy policies evaluated exactly (their return distributions, not test episodes).
+#[derive(Debug, Clone)]
+pub struct GapSummary {
+    /// Share of agents whose greedy policy attains the optimum (by value).
+    pub share_optimal: Ci,
+    /// CE*_β − CE_β of the greedy policies: mean [CI] and median.
+    pub loss_greedy: Ci,
+    pub loss_greedy_median: f64,
+    /// CE*_β − CE_β of the stochastic policies.
+    pub loss_stochastic: Ci,
+    /// Agents whose greedy policy is optimal / a non-optimal constant policy / neither.
+    pub split: [usize; 3],
+    /// Fraction of the states its greedy policy reaches where it acts as the optimum.
+    pub reachable_agreement: Ci,
+    /// The best constant policy (walk everywhere or run everywhere) and its CE loss.
+    pub best_constant: (bool, f64),
 }
 
 /// The section's outputs.
@@ -155,6 +176,8 @@ pub fn learned_vs_exact(
         let n = chain.chain_length as usize;
         let (mut agree, mut ce, mut q, mut mean) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut p_pos: Vec<Vec<f64>> = vec![Vec::new(); n];
+        let optimum: Vec<usize> = exact.run.iter().map(|&r| usize::from(r)).collect();
+        let mut gaps: Vec<crate::tabular::Gap> = Vec::new();
         for r in &runs {
             let Some(p) = policy.get(&r.run_id) else {
                 continue;
@@ -176,6 +199,10 @@ pub fn learned_vs_exact(
             for (pp, &v) in p_pos.iter_mut().zip(p) {
                 pp.push(v);
             }
+            let probs: Vec<Vec<f64>> = p.iter().map(|&pr| vec![1.0 - pr, pr]).collect();
+            gaps.push(crate::tabular::gap(
+                &chain, &probs, max_steps, beta, opts.sigma, exact.ce, &optimum,
+            ));
             let rets: Vec<f64> = r
                 .test
                 .iter()
@@ -188,7 +215,11 @@ pub fn learned_vs_exact(
         let named: Vec<(String, AxisValue)> = names.iter().cloned().zip(key).collect();
         let label = key_label(&named);
         let s = |i| group_seed(opts.bootstrap_seed, &label, i);
+        let gap = gap_summary(&chain, max_steps, beta, opts, &exact, &gaps, |i| {
+            s(GAP_SEEDS + i)
+        });
         out.push(ChainGroup {
+            gap,
             n_seeds: agree.len(),
             agreement: mean_ci(&agree, opts, s(0)),
             greedy_run: p_pos
@@ -222,18 +253,57 @@ pub fn learned_vs_exact(
     let figures = figures(&out, opts, out_dir)?;
     let md = markdown(&out, opts, &gammas, &figures);
     let csv = csv(&out);
-    std::fs::write(out_dir.join("learned_vs_exact.csv"), &csv).with_context(|| {
-        format!(
-            "cannot write {}",
-            out_dir.join("learned_vs_exact.csv").display()
-        )
-    })?;
+    for (name, text) in [
+        ("learned_vs_exact.csv", &csv),
+        ("exact_gap.csv", &gap_csv(&out)),
+    ] {
+        std::fs::write(out_dir.join(name), text)
+            .with_context(|| format!("cannot write {}", out_dir.join(name).display()))?;
+    }
     Ok(Some(ChainReport {
         groups: out,
         md,
         csv,
         figures,
     }))
+}
+
+/// Offset of the gap statistics' bootstrap streams (past every per-position stream).
+const GAP_SEEDS: u64 = 1 << 32;
+
+fn gap_summary(
+    chain: &Chain,
+    max_steps: u32,
+    beta: f64,
+    opts: &ReportOptions,
+    exact: &Solution,
+    gaps: &[crate::tabular::Gap],
+    seed: impl Fn(u64) -> u64,
+) -> GapSummary {
+    let col =
+        |f: &dyn Fn(&crate::tabular::Gap) -> f64| -> Vec<f64> { gaps.iter().map(f).collect() };
+    let optimal = col(&|g| f64::from(u8::from(g.greedy_optimal)));
+    let loss_greedy = col(&|g| g.loss_greedy);
+    let mut split = [0usize; 3];
+    for g in gaps {
+        split[if g.greedy_optimal {
+            0
+        } else if g.greedy_constant {
+            1
+        } else {
+            2
+        }] += 1;
+    }
+    let (a, loss) = crate::tabular::best_constant(chain, max_steps, beta, opts.sigma, exact.ce);
+    GapSummary {
+        share_optimal: mean_ci(&optimal, opts, seed(0)),
+        loss_greedy_median: stats::median(&loss_greedy),
+        loss_greedy: mean_ci(&loss_greedy, opts, seed(1)),
+        loss_stochastic: mean_ci(&col(&|g| g.loss_stochastic), opts, seed(2)),
+        split,
+        reachable_agreement: mean_ci(&col(&|g| g.reachable_agreement), opts, seed(3)),
+        best_constant: (a == 1, loss),
+    }
 }
 
 /// The policy string of the learned greedy actions, by majority of seeds: `R` where more
@@ -314,6 +384,7 @@ fn markdown(
         );
     }
     let _ = writeln!(md);
+    gap_markdown(&mut md, groups, &key_names);
     let _ = writeln!(
         md,
         "P(run) per position, learned mean [95% CI] (exact optimum in brackets: 1 run, 0 walk):\n"
@@ -354,6 +425,104 @@ fn markdown(
         let _ = writeln!(md, "![]({name})\n\n([SVG]({s}))\n");
     }
     md
+}
+
+/// The exact-gap table of report.md.
+fn gap_markdown(md: &mut String, groups: &[ChainGroup], key_names: &[&str]) {
+    let _ = writeln!(
+        md,
+        "Exact value of the learned policies at the end of training: each agent's stochastic \
+         policy π and its greedy policy (run iff π(run) > ½) evaluated exactly (their return \
+         distributions by forward induction, no sampling). CE loss = CE_β of the optimum − \
+         CE_β of the policy (≥ 0). *Optimal*: the greedy policy's CE equals the optimum's, \
+         i.e. it is optimal at every position it reaches; *constant*: a non-optimal greedy \
+         policy that walks everywhere or runs everywhere; *best constant*: the better of those \
+         two and its loss. Agreement counts only the positions the greedy policy reaches.\n"
+    );
+    let _ = writeln!(
+        md,
+        "| {} | n_seeds | share optimal | CE loss greedy | median | CE loss π | optimal / constant / other | best constant (loss) | agreement (reached) |",
+        key_names.join(" | ")
+    );
+    let _ = writeln!(
+        md,
+        "|{}---:|---:|---:|---:|---:|:---|:---|---:|",
+        ":---|".repeat(key_names.len())
+    );
+    for g in groups {
+        let x = &g.gap;
+        let keys: Vec<String> = g.key.iter().map(|(_, v)| v.to_string()).collect();
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} | {} / {} / {} | {} ({}) | {} |",
+            keys.join(" | "),
+            g.n_seeds,
+            fmt_ci(&x.share_optimal, 2),
+            fmt_ci(&x.loss_greedy, 3),
+            fmt_fixed(x.loss_greedy_median, 3),
+            fmt_ci(&x.loss_stochastic, 3),
+            x.split[0],
+            x.split[1],
+            x.split[2],
+            if x.best_constant.0 { "run" } else { "walk" },
+            fmt_fixed(x.best_constant.1, 3),
+            fmt_ci(&x.reachable_agreement, 3),
+        );
+    }
+    let _ = writeln!(md);
+}
+
+/// `exact_gap.csv`: one row per group, the [`GapSummary`] at full precision.
+fn gap_csv(groups: &[ChainGroup]) -> String {
+    let mut s = String::new();
+    let mut head: Vec<String> = groups[0].key.iter().map(|(n, _)| n.clone()).collect();
+    head.push("n_seeds".into());
+    for stat in [
+        "share_optimal",
+        "loss_greedy",
+        "loss_stochastic",
+        "reachable_agreement",
+    ] {
+        head.extend(["mean", "lo", "hi"].map(|x| format!("{stat}_{x}")));
+    }
+    head.extend(
+        [
+            "loss_greedy_median",
+            "n_optimal",
+            "n_constant",
+            "n_other",
+            "best_constant",
+            "best_constant_loss",
+        ]
+        .map(String::from),
+    );
+    let _ = writeln!(s, "{}", head.join(","));
+    let f = |v: f64| {
+        if v.is_nan() {
+            String::new()
+        } else {
+            format!("{v:?}")
+        }
+    };
+    for g in groups {
+        let x = &g.gap;
+        let mut row: Vec<String> = g.key.iter().map(|(_, v)| v.to_string()).collect();
+        row.push(g.n_seeds.to_string());
+        for c in [
+            &x.share_optimal,
+            &x.loss_greedy,
+            &x.loss_stochastic,
+            &x.reachable_agreement,
+        ] {
+            row.extend([f(c.point), f(c.lo), f(c.hi)]);
+        }
+        row.push(f(x.loss_greedy_median));
+        row.extend(x.split.iter().map(|n| n.to_string()));
+        row.push(if x.best_constant.0 { "run" } else { "walk" }.into());
+        row.push(f(x.best_constant.1));
+        let _ = writeln!(s, "{}", row.join(","));
+    }
+    s
 }
 
 fn csv(groups: &[ChainGroup]) -> String {
