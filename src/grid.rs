@@ -42,7 +42,8 @@
 //! document) so the YAML parser never sees an input it would take long over.
 
 use crate::cartpole::{Convention, Physics};
-use crate::config::{RunConfig, MAX_TEST_EPISODES};
+use crate::config::{RunConfig, KEYS, MAX_TEST_EPISODES};
+use crate::keys::{self, Key};
 use serde::de::{self, DeserializeSeed, MapAccess, SeqAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
 use std::fmt;
@@ -60,153 +61,34 @@ pub struct GridError {
     pub msg: String,
 }
 
-/// The typed value of a configuration key.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum Value {
-    Bool(bool),
-    U32(u32),
-    F64(f64),
-    Str(String),
-}
+pub use crate::keys::{Kind, Value};
 
-impl fmt::Display for Value {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Value::Bool(b) => write!(f, "{b}"),
-            Value::U32(v) => write!(f, "{v}"),
-            Value::F64(v) => write!(f, "{v:?}"),
-            Value::Str(s) => write!(f, "{s}"),
-        }
-    }
+/// The registry's entry of `key`.
+fn entry(key: &str) -> Option<&'static Key<RunConfig>> {
+    keys::find(KEYS, key)
 }
-
-/// Kind of a configuration key, which fixes its YAML type and its Parquet column type.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Kind {
-    F64,
-    U32,
-    Bool,
-    /// One of a fixed set of names.
-    Enum(&'static [&'static str]),
-}
-
-/// Every key of `config:` and `grid:`, with its kind. Physical keys set the training model.
-pub const KEYS: &[(&str, Kind)] = &[
-    ("beta", Kind::F64),
-    ("max_steps", Kind::U32),
-    ("hidden", Kind::U32),
-    ("gamma", Kind::F64),
-    ("optimizer", Kind::Enum(&["adam", "sgd"])),
-    ("lr", Kind::F64),
-    (
-        "schedule",
-        Kind::Enum(&["constant", "exponential", "inverse"]),
-    ),
-    ("lr_decay", Kind::F64),
-    ("schedule_unit", Kind::Enum(&["iteration", "step"])),
-    ("adam_beta1", Kind::F64),
-    ("adam_beta2", Kind::F64),
-    ("adam_eps", Kind::F64),
-    ("episodes_per_iter", Kind::U32),
-    ("m_steps", Kind::U32),
-    ("train_episodes", Kind::U32),
-    ("weighting", Kind::Enum(&["reward_to_go", "trajectory"])),
-    ("normalize", Kind::Bool),
-    ("reduce", Kind::Enum(&["sum", "mean"])),
-    (
-        "baseline",
-        Kind::Enum(&["none", "batch_mean", "standardize", "critic"]),
-    ),
-    ("critic_hidden", Kind::U32),
-    ("critic_lr", Kind::F64),
-    ("critic_steps", Kind::U32),
-    ("length", Kind::F64),
-    ("masspole", Kind::F64),
-    ("masscart", Kind::F64),
-    ("force_mag", Kind::F64),
-    ("env", Kind::Enum(&["cartpole", "risky_chain"])),
-    ("chain_length", Kind::U32),
-    ("fall_prob", Kind::F64),
-    ("fall_penalty", Kind::F64),
-];
 
 fn kind_of(key: &str) -> Option<Kind> {
-    KEYS.iter().find(|(k, _)| *k == key).map(|(_, k)| *k)
+    entry(key).map(|k| k.kind)
 }
 
 fn key_names() -> String {
-    KEYS.iter().map(|(k, _)| *k).collect::<Vec<_>>().join(", ")
-}
-
-fn e<T: serde::de::DeserializeOwned>(s: serde_json::Value) -> T {
-    serde_json::from_value(s).expect("enum name checked")
+    KEYS.iter().map(|k| k.name).collect::<Vec<_>>().join(", ")
 }
 
 /// Set `key` to `v` in `cfg`. `v` has already been type-checked against the key's kind.
 pub fn set_key(cfg: &mut RunConfig, key: &str, v: &Value) {
-    let f = || match v {
-        Value::F64(x) => *x,
-        Value::U32(x) => *x as f64,
-        _ => unreachable!("type-checked"),
-    };
-    let u = || match v {
-        Value::U32(x) => *x,
-        _ => unreachable!("type-checked"),
-    };
-    let b = || matches!(v, Value::Bool(true));
-    let s = || match v {
-        Value::Str(s) => serde_json::Value::String(s.clone()),
-        _ => unreachable!("type-checked"),
-    };
-    match key {
-        "beta" => cfg.beta = f(),
-        "max_steps" => cfg.max_steps = u(),
-        "hidden" => cfg.hidden = u(),
-        "gamma" => cfg.gamma = f(),
-        "optimizer" => cfg.optimizer = e(s()),
-        "lr" => cfg.lr = f(),
-        "schedule" => cfg.schedule = e(s()),
-        "lr_decay" => cfg.lr_decay = f(),
-        "schedule_unit" => cfg.schedule_unit = e(s()),
-        "adam_beta1" => cfg.adam_beta1 = f(),
-        "adam_beta2" => cfg.adam_beta2 = f(),
-        "adam_eps" => cfg.adam_eps = f(),
-        "episodes_per_iter" => cfg.episodes_per_iter = u(),
-        "m_steps" => cfg.m_steps = u(),
-        "train_episodes" => cfg.train_episodes = u(),
-        "weighting" => cfg.weighting = e(s()),
-        "normalize" => cfg.normalize = b(),
-        "reduce" => cfg.reduce = e(s()),
-        "baseline" => cfg.baseline = e(s()),
-        "critic_hidden" => cfg.critic_hidden = u(),
-        "critic_lr" => cfg.critic_lr = Some(f()),
-        "critic_steps" => cfg.critic_steps = u(),
-        "length" => cfg.train_model.length = f(),
-        "masspole" => cfg.train_model.masspole = f(),
-        "masscart" => cfg.train_model.masscart = f(),
-        "force_mag" => cfg.train_model.force_mag = f(),
-        "env" => cfg.env = e(s()),
-        "chain_length" => cfg.chain.chain_length = u(),
-        "fall_prob" => cfg.chain.fall_prob = f(),
-        "fall_penalty" => cfg.chain.fall_penalty = f(),
-        _ => unreachable!("key checked: {key}"),
-    }
+    let k = entry(key).unwrap_or_else(|| unreachable!("key checked: {key}"));
+    (k.set)(cfg, v)
 }
 
-/// Check one value of `key` in isolation (against the paper's defaults elsewhere).
+/// Check one value of `key` in isolation: the key's own check. How it combines with other
+/// keys (including their defaults) is checked per run, where every key has its run's value.
 fn check_value(key: &str, v: &Value) -> Result<(), String> {
+    let k = entry(key).expect("key checked");
     let mut c = RunConfig::default();
-    set_key(&mut c, key, v);
-    // Only this key is judged here; how it combines with others is checked per run.
-    if key == "episodes_per_iter" {
-        c.train_episodes = c.episodes_per_iter.max(1);
-    }
-    if matches!(key, "chain_length" | "fall_prob" | "fall_penalty") {
-        c.env = crate::env::EnvKind::RiskyChain;
-    }
-    c.check()
-        .map_err(|m| format!("key `{key}`: invalid value {v}: {m}"))
+    (k.set)(&mut c, v);
+    (k.check)(&c).map_err(|m| format!("key `{key}`: invalid value {v}: {m}"))
 }
 
 /// Largest grid file read (bytes); a longer one is refused after reading one byte more.
@@ -1077,7 +959,7 @@ struct BaseSeed<'a> {
 
 /// Keys of [`KEYS`] that live in `train_model` in a resolved grid.
 fn in_train_model(k: &str) -> bool {
-    matches!(k, "length" | "masspole" | "masscart" | "force_mag")
+    entry(k).is_some_and(|k| k.field == "train_model")
 }
 
 impl<'de> DeserializeSeed<'de> for BaseSeed<'_> {
@@ -1104,7 +986,7 @@ impl<'de> Visitor<'de> for BaseSeed<'_> {
         let list = || {
             let mut v: Vec<&str> = KEYS
                 .iter()
-                .map(|(k, _)| *k)
+                .map(|k| k.name)
                 .filter(|k| !in_train_model(k))
                 .collect();
             v.extend(EXTRA);
@@ -1132,15 +1014,14 @@ impl<'de> Visitor<'de> for BaseSeed<'_> {
                         before: &[],
                         what: "train_model",
                     })?;
-                    let d = Physics::default();
-                    for (key, v, dv) in [
-                        ("length", p.length, d.length),
-                        ("masspole", p.masspole, d.masspole),
-                        ("masscart", p.masscart, d.masscart),
-                        ("force_mag", p.force_mag, d.force_mag),
-                    ] {
-                        if v != dv {
-                            self.spec.config.push((key.to_string(), Value::F64(v)));
+                    // The model's keys that differ from their defaults, as `config:`
+                    // would set them.
+                    let (d, mut c) = (RunConfig::default(), RunConfig::default());
+                    c.train_model = p;
+                    for k in KEYS.iter().filter(|k| k.field == "train_model") {
+                        let v = (k.get)(&c).expect("a physics key has a value");
+                        if Some(&v) != (k.get)(&d).as_ref() {
+                            self.spec.config.push((k.name.to_string(), v));
                         }
                     }
                 }
@@ -1455,8 +1336,9 @@ fn prescan(text: &str) -> Result<(), (usize, usize, String)> {
 
 impl Spec {
     /// The checks that need the whole grid: every run's combination of keys
-    /// ([`RunConfig::check`]). A failure names the origin of the value to blame: the
-    /// axis the message mentions first, else the `config:` key it mentions first.
+    /// ([`RunConfig::check`]). A failure names the origin of the value to blame: of the
+    /// keys the error names, the axis most to blame, else this run's variant when a variant
+    /// key is more to blame than any axis, else the `config:` key most to blame.
     fn check(self) -> Result<Grid, (Option<Origin>, String)> {
         if let Some(first) = self.variants.first() {
             for (k, _) in &first.0 {
@@ -1499,26 +1381,22 @@ impl Spec {
         let ns = grid.seeds.len() as u64;
         for combo in 0..grid.n_runs() / ns {
             let r = grid.run(combo * ns);
-            let Err(m) = r.config.check() else { continue };
-            // Where the message first names key `k` as a whole word.
-            let mention = |k: &str| {
-                let word = |c: Option<char>| c.is_some_and(|c| c.is_alphanumeric() || c == '_');
-                m.match_indices(k).map(|(i, _)| i).find(|&i| {
-                    !word(m[..i].chars().next_back()) && !word(m[i + k.len()..].chars().next())
-                })
-            };
+            let Err(e) = r.config.check() else { continue };
+            // How much key `k` is to blame: its place in the error's keys (0 is most).
+            let rank = |k: &str| e.keys.iter().position(|x| *x == k);
             let axis = grid
                 .axes
                 .iter()
                 .enumerate()
-                .filter_map(|(i, a)| mention(&a.0).map(|p| (p, i, a)))
+                .filter_map(|(i, a)| rank(&a.0).map(|p| (p, i, a)))
                 .min_by_key(|(p, _, _)| *p);
-            // A variant key mentioned before any axis: blame this run's variant.
+            // A variant key more to blame than any axis: blame this run's variant.
             let variant = grid.variants.first().and_then(|v| {
                 v.0.iter()
-                    .filter_map(|(k, _)| mention(k).map(|p| (p, k)))
+                    .filter_map(|(k, _)| rank(k).map(|p| (p, k)))
                     .min_by_key(|(p, _)| *p)
             });
+            let m = e.msg;
             if let Some((vp, k)) = variant {
                 if axis.is_none_or(|(ap, _, _)| vp < ap) {
                     let n_axes: u64 = grid.axes.iter().map(|(_, v)| v.len() as u64).product();
@@ -1545,7 +1423,7 @@ impl Spec {
                     let first = self
                         .config
                         .iter()
-                        .filter_map(|(k, _)| mention(k).map(|p| (p, k)))
+                        .filter_map(|(k, _)| rank(k).map(|p| (p, k)))
                         .min_by_key(|(p, _)| *p);
                     first.map(|(_, k)| Origin::Config(k.clone()))
                 }

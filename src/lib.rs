@@ -1,7 +1,7 @@
 //! rsem: risk-sensitive REINFORCE as Monte-Carlo EM, as a parallel experiment engine.
 //!
 //! The pipeline runs one way: a YAML grid ([`grid`]) is validated into run configurations
-//! ([`config`]); the sweep ([`sweep`]) packs runs into SIMD packs and schedules them with
+//! ([`config`], whose fields and grid keys are declared together: the registry of [`keys`]); the sweep ([`sweep`]) packs runs into SIMD packs and schedules them with
 //! rayon; each pack is trained by the EM trainer ([`em`], the paper's eq. 8/9) on
 //! Gymnasium-exact cart-pole ([`cartpole`]) with an MLP policy ([`policy`]), optionally a learned baseline ([`critic`]), and Adam
 //! ([`optim`]), then tested ([`evaluate`]); finished runs become records written to a
@@ -15,6 +15,7 @@ pub mod em;
 pub mod env;
 pub mod evaluate;
 pub mod grid;
+pub mod keys;
 pub mod optim;
 pub mod policy;
 pub mod real;

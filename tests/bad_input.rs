@@ -630,3 +630,54 @@ fn commit_runs_variable_is_validated() {
         );
     }
 }
+
+/// The E-step's size bound (episodes_per_iter × max_steps ≤ 10⁷) is judged with the run's
+/// own max_steps, not the default's 200: at max_steps 100, N = 100 000 is exactly the bound.
+#[test]
+fn batch_steps_bound_uses_the_runs_max_steps() {
+    let s = accepted(
+        "name: t\nconfig:\n  max_steps: 100\n  episodes_per_iter: 100000\n  train_episodes: 100000\n",
+    );
+    assert!(s.contains("1 runs"), "{s}");
+    refused(
+        "name: t\nconfig:\n  max_steps: 100\n  episodes_per_iter: 100001\n  train_episodes: 100001\n",
+        ":4:22",
+        &["episodes_per_iter (100001) × max_steps (100)", "10000000"],
+    );
+    // As axes: the run with the larger max_steps is the one refused, at its N.
+    refused(
+        "name: t\nconfig:\n  train_episodes: 100000\ngrid:\n  max_steps: [100, 101]\n  episodes_per_iter: [100000]\n",
+        ":6:23",
+        &["max_steps=101", "× max_steps (101)"],
+    );
+}
+
+/// The critic's keys have an effect only with `baseline: critic`: set in any other run (in
+/// `config:`, a variant, or beside a baseline axis) they are refused at the value to blame.
+#[test]
+fn critic_keys_need_baseline_critic() {
+    refused(
+        "name: t\nconfig:\n  critic_hidden: 8\n",
+        ":3:18",
+        &["key `critic_hidden`: invalid value 8", "baseline: none", "baseline: critic"],
+    );
+    refused(
+        "name: t\nconfig:\n  baseline: standardize\n  critic_lr: 0.003\n",
+        ":4:14",
+        &["key `critic_lr`", "0.003", "baseline: standardize"],
+    );
+    refused(
+        "name: t\nvariants:\n  - {baseline: none, critic_steps: 2}\n  - {baseline: critic, critic_steps: 2}\n",
+        ":3:36",
+        &["key `critic_steps`", "baseline=none"],
+    );
+    // Beside a baseline axis: the axis value without the critic is to blame.
+    refused(
+        "name: t\nconfig:\n  critic_hidden: 8\ngrid:\n  baseline: [critic, none]\n",
+        ":5:22",
+        &["key `critic_hidden`", "baseline=none"],
+    );
+    // At their defaults they are no setting at all; with the critic, any valid value.
+    accepted("name: t\nvariants:\n  - {baseline: none, critic_hidden: 16}\n  - {baseline: critic, critic_hidden: 8}\n");
+    accepted("name: t\nconfig:\n  baseline: critic\n  critic_hidden: 8\n  critic_lr: 0.003\n  critic_steps: 2\n");
+}

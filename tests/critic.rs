@@ -536,7 +536,7 @@ fn grid_err(body: &str) -> String {
 #[test]
 fn critic_keys_have_documented_defaults_and_refuse_bad_values() {
     let g = Grid::parse(
-        "name: g\nconfig: { critic_hidden: 8, critic_steps: 3 }\ngrid:\n  lr: [0.01, 0.02]\n",
+        "name: g\nconfig: { baseline: critic, critic_hidden: 8, critic_steps: 3 }\ngrid:\n  lr: [0.01, 0.02]\n",
         "g.yaml",
     )
     .unwrap();
@@ -547,7 +547,11 @@ fn critic_keys_have_documented_defaults_and_refuse_bad_values() {
     assert_eq!(runs[0].config.critic_lr, None);
     assert_eq!(runs[0].config.effective_critic_lr(), 0.01);
     assert_eq!(runs[1].config.effective_critic_lr(), 0.02);
-    let g = Grid::parse("name: g\nconfig: { critic_lr: 0.003 }\n", "g.yaml").unwrap();
+    let g = Grid::parse(
+        "name: g\nconfig: { baseline: critic, critic_lr: 0.003 }\n",
+        "g.yaml",
+    )
+    .unwrap();
     assert_eq!(g.base.effective_critic_lr(), 0.003);
     let d = RunConfig::default();
     assert_eq!(
@@ -714,7 +718,11 @@ fn critic_keys_at_their_defaults_leave_the_resolved_grid_unchanged() {
     // compared to the resolved grid text.
     let g = Grid::paper();
     assert!(!g.resolved_yaml().contains("critic"));
-    let g = Grid::parse("name: g\nconfig: { critic_hidden: 32 }\n", "g.yaml").unwrap();
+    let g = Grid::parse(
+        "name: g\nconfig: { baseline: critic, critic_hidden: 32 }\n",
+        "g.yaml",
+    )
+    .unwrap();
     assert!(g.resolved_yaml().contains("critic_hidden: 32"));
     let back = Grid::parse(&g.resolved_yaml(), "grid.yaml").unwrap();
     assert_eq!(back, g);

@@ -358,3 +358,208 @@ fn test_model_conventions_are_validated() {
         "{e}"
     );
 }
+
+/// One key of the grid reference: name, type (where the table has that column), default.
+type Row = (String, Option<String>, String);
+
+/// The grid reference's key table: the first Markdown table whose header has `key` and
+/// `default` columns, as its lines (first, last) and its rows, one per key. A row may list
+/// several keys and as many defaults (`adam_beta1`, `adam_beta2`, … | 0.9, 0.999, …).
+fn doc_key_table(text: &str) -> Option<((usize, usize), Vec<Row>)> {
+    let cells = |l: &str| -> Vec<String> {
+        l.trim()
+            .trim_matches('|')
+            .split('|')
+            .map(|c| c.trim().to_string())
+            .collect()
+    };
+    let lines: Vec<&str> = text.lines().collect();
+    let first = lines.iter().position(|l| {
+        let c = cells(l);
+        l.trim_start().starts_with('|') && c.first().is_some_and(|c| c == "key")
+            && c.iter().any(|c| c == "default")
+    })?;
+    let header = cells(lines[first]);
+    let col = |name: &str| header.iter().position(|c| c == name);
+    let (kc, dc, tc) = (col("key")?, col("default")?, col("type"));
+    let last = (first..lines.len())
+        .take_while(|&i| lines[i].trim_start().starts_with('|'))
+        .last()?;
+    let mut rows = Vec::new();
+    for l in &lines[first + 2..=last] {
+        let c = cells(l);
+        let keys: Vec<&str> = c[kc].split(',').map(|k| k.trim().trim_matches('`')).collect();
+        let defaults: Vec<&str> = if keys.len() == 1 {
+            vec![c[dc].as_str()]
+        } else {
+            c[dc].split(',').map(str::trim).collect()
+        };
+        assert_eq!(keys.len(), defaults.len(), "keys and defaults of row {l:?}");
+        let ty = tc.map(|t| c[t].clone());
+        rows.extend(
+            keys.iter()
+                .zip(defaults)
+                .map(|(k, d)| (k.to_string(), ty.clone(), d.to_string())),
+        );
+    }
+    Some(((first, last), rows))
+}
+
+/// The registry's keys with their types and defaults, as the reference writes them.
+fn registry_rows() -> Vec<Row> {
+    let d = rsem::config::RunConfig::default();
+    rsem::config::KEYS
+        .iter()
+        .map(|k| {
+            let ty = k.kind.type_name().to_string();
+            (k.name.to_string(), Some(ty), k.default_text(&d))
+        })
+        .collect()
+}
+
+/// The documentation's grid reference lists exactly the registry's keys, in its order,
+/// with its types and defaults. It is read from `docs/grid.md` where that exists, else from the
+/// README's "Grid reference" section. `RSEM_WRITE_GRID_DOC=1` replaces the table there by
+/// the one generated from the registry ([`rsem::keys::reference_table`]).
+#[test]
+fn grid_reference_lists_the_registry_keys_and_defaults() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let docs = root.join("docs/grid.md");
+    let (path, text) = if docs.exists() {
+        (docs.clone(), std::fs::read_to_string(&docs).unwrap())
+    } else {
+        let p = root.join("README.md");
+        let t = std::fs::read_to_string(&p).unwrap();
+        let start = t.find("\n## Grid reference").expect("README has a Grid reference");
+        let end = t[start + 1..].find("\n## ").map_or(t.len(), |e| start + 1 + e);
+        (p, t[start..end].to_string())
+    };
+    let ((first, last), rows) = doc_key_table(&text)
+        .unwrap_or_else(|| panic!("{}: no `| key | default | meaning |` table", path.display()));
+    let mut want = registry_rows();
+    if rows.first().is_some_and(|r| r.1.is_none()) {
+        // A table without a type column: compare keys and defaults.
+        want.iter_mut().for_each(|r| r.1 = None);
+    }
+    if rows == want {
+        return;
+    }
+    let table = rsem::keys::reference_table(rsem::config::KEYS);
+    if std::env::var_os("RSEM_WRITE_GRID_DOC").is_some() {
+        // Replace the table's lines in the whole file (the section's lines are offset).
+        let whole = std::fs::read_to_string(&path).unwrap();
+        let offset = whole.find(&text).expect("section within its file");
+        // The line `text` starts in: its line i is the file's line before + i.
+        let before = whole[..offset].matches('\n').count();
+        let mut lines: Vec<String> = whole.lines().map(String::from).collect();
+        let (a, b) = (before + first, before + last);
+        lines.splice(a..=b, table.lines().map(String::from));
+        std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+        return;
+    }
+    let missing: Vec<_> = want.iter().filter(|r| !rows.contains(r)).collect();
+    let extra: Vec<_> = rows.iter().filter(|r| !want.contains(r)).collect();
+    panic!(
+        "{}: the grid reference's key table does not match the key registry \
+         (rsem::config::KEYS)\n  registry rows the doc lacks: {missing:?}\n  doc rows not in \
+         the registry: {extra:?}\n(order differs if both are empty)\nRegenerate it with \
+         `RSEM_WRITE_GRID_DOC=1 cargo test --release --test grid grid_reference`, or paste \
+         this table (rsem::keys::reference_table):\n\n{table}",
+        path.display()
+    );
+}
+
+/// The generated reference reads back as the registry (so a regenerated doc passes the
+/// test above), one row per key.
+#[test]
+fn generated_reference_table_reads_back_as_the_registry() {
+    let table = rsem::keys::reference_table(rsem::config::KEYS);
+    let (_, rows) = doc_key_table(&table).expect("a key table");
+    assert_eq!(rows, registry_rows());
+    assert_eq!(table.lines().count(), rsem::config::KEYS.len() + 2);
+}
+
+/// Each registry entry reads and writes the field it names: every key's default value set
+/// again leaves the default configuration unchanged, every enum name round-trips, the value
+/// has the entry's kind, and names are unique.
+#[test]
+fn registry_entries_read_and_write_their_fields() {
+    use rsem::config::{RunConfig, KEYS};
+    use rsem::keys::Kind;
+    let d = RunConfig::default();
+    let mut names = std::collections::HashSet::new();
+    for k in KEYS {
+        assert!(names.insert(k.name), "key `{}` twice", k.name);
+        let col = k.column(KEYS, &d);
+        let mut c = d.clone();
+        if let Some(v) = (k.get)(&d) {
+            (k.set)(&mut c, &v);
+            assert_eq!(c, d, "key `{}`: set(get(default))", k.name);
+        }
+        let ok = match (k.kind, &col) {
+            (Kind::F64, Value::F64(_)) | (Kind::U32, Value::U32(_)) => true,
+            (Kind::Bool, Value::Bool(_)) => true,
+            (Kind::Enum(names), Value::Str(s)) => names.contains(&s.as_str()),
+            _ => false,
+        };
+        assert!(ok, "key `{}`: kind {:?}, value {col:?}", k.name, k.kind);
+        if let Kind::Enum(names) = k.kind {
+            for n in names {
+                let mut c = d.clone();
+                (k.set)(&mut c, &Value::Str(n.to_string()));
+                assert_eq!((k.get)(&c), Some(Value::Str(n.to_string())), "`{}`", k.name);
+            }
+        }
+        (k.check)(&d).unwrap_or_else(|e| panic!("default of `{}` refused: {e}", k.name));
+    }
+    // A number set through a key lands in its field (nested ones included).
+    let mut c = d.clone();
+    rsem::grid::set_key(&mut c, "fall_penalty", &Value::F64(3.5));
+    rsem::grid::set_key(&mut c, "length", &Value::F64(0.7));
+    rsem::grid::set_key(&mut c, "critic_lr", &Value::F64(0.2));
+    assert_eq!(
+        (c.chain.fall_penalty, c.train_model.length, c.critic_lr),
+        (3.5, 0.7, Some(0.2))
+    );
+}
+
+/// The runs table has one column per registry key, in registry order, of the key's kind,
+/// after run_id, status and seed; critic_lr's column is the run's lr while it is absent.
+#[test]
+fn runs_columns_are_the_registry_keys() {
+    use rsem::config::KEYS;
+    let s = rsem::store::schema::runs_schema();
+    let names: Vec<&str> = s.fields()[3..3 + KEYS.len()]
+        .iter()
+        .map(|f| f.name().as_str())
+        .collect();
+    let want: Vec<&str> = KEYS.iter().map(|k| k.name).collect();
+    assert_eq!(names, want);
+    let mut c = rsem::config::RunConfig::default();
+    c.lr = 0.25;
+    let k = rsem::keys::find(KEYS, "critic_lr").unwrap();
+    assert_eq!(k.column(KEYS, &c), Value::F64(0.25));
+}
+
+/// A failing check names its keys, most to blame first; the grid locates the value from
+/// them, not from the message.
+#[test]
+fn config_errors_name_their_keys() {
+    use rsem::config::RunConfig;
+    let c = RunConfig {
+        episodes_per_iter: 3,
+        ..RunConfig::default()
+    };
+    let e = c.check().unwrap_err();
+    assert_eq!(e.keys, ["train_episodes", "episodes_per_iter"]);
+    let c = RunConfig {
+        gamma: 2.0,
+        ..RunConfig::default()
+    };
+    assert_eq!(c.check().unwrap_err().keys, ["gamma"]);
+    let c = RunConfig {
+        critic_steps: 4,
+        ..RunConfig::default()
+    };
+    assert_eq!(c.check().unwrap_err().keys, ["critic_steps", "baseline"]);
+}

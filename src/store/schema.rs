@@ -6,23 +6,30 @@
 //! `test_returns` has a `model_convention` column only in a grid with a `length_only`
 //! test model (see [`crate::cartpole::Convention`]).
 
-use crate::grid::{Grid, Kind, Value};
+use crate::config::KEYS;
+use crate::grid::Grid;
+use crate::keys::{Kind, Value};
 use crate::record::RunRecord;
 use crate::store::columns::{Cell, Col, Segments};
 use arrow_array::{ArrayRef, RecordBatch};
 use arrow_schema::{DataType, Field, Schema, SchemaRef};
 use std::sync::Arc;
 
-fn axis_type(name: &str, kind: Option<Kind>) -> DataType {
-    if name == "seed" {
-        return DataType::UInt64;
-    }
-    match kind.expect("axis has a kind") {
+/// The column type of a key of this kind (an axis column, a `runs` column).
+fn key_type(kind: Kind) -> DataType {
+    match kind {
         Kind::F64 => DataType::Float64,
         Kind::U32 => DataType::UInt32,
         Kind::Bool => DataType::Boolean,
         Kind::Enum(_) => DataType::Utf8,
     }
+}
+
+fn axis_type(name: &str, kind: Option<Kind>) -> DataType {
+    if name == "seed" {
+        return DataType::UInt64;
+    }
+    key_type(kind.expect("axis has a kind"))
 }
 
 fn axis_fields(grid: &Grid) -> Vec<Field> {
@@ -111,44 +118,14 @@ pub fn policy_batch(grid: &Grid, recs: &[RunRecord]) -> Option<RecordBatch> {
     policy_segments(grid, recs).map(|s| s.to_batch().expect("schema matches"))
 }
 
-/// `runs`: one row per run, every resolved hyperparameter.
+/// `runs`: one row per run, every resolved hyperparameter: a column per grid key (the
+/// registry's order), between the run's identity and the test block and run statistics.
 pub fn runs_schema() -> SchemaRef {
     use DataType::*;
     let f = |n: &str, t: DataType| Field::new(n, t, false);
-    Arc::new(Schema::new(vec![
-        f("run_id", UInt64),
-        f("status", Utf8),
-        f("seed", UInt64),
-        f("beta", Float64),
-        f("max_steps", UInt32),
-        f("hidden", UInt32),
-        f("gamma", Float64),
-        f("optimizer", Utf8),
-        f("lr", Float64),
-        f("schedule", Utf8),
-        f("lr_decay", Float64),
-        f("schedule_unit", Utf8),
-        f("adam_beta1", Float64),
-        f("adam_beta2", Float64),
-        f("adam_eps", Float64),
-        f("episodes_per_iter", UInt32),
-        f("m_steps", UInt32),
-        f("train_episodes", UInt32),
-        f("weighting", Utf8),
-        f("normalize", Boolean),
-        f("reduce", Utf8),
-        f("baseline", Utf8),
-        f("critic_hidden", UInt32),
-        f("critic_lr", Float64),
-        f("critic_steps", UInt32),
-        f("length", Float64),
-        f("masspole", Float64),
-        f("masscart", Float64),
-        f("force_mag", Float64),
-        f("env", Utf8),
-        f("chain_length", UInt32),
-        f("fall_prob", Float64),
-        f("fall_penalty", Float64),
+    let mut v = vec![f("run_id", UInt64), f("status", Utf8), f("seed", UInt64)];
+    v.extend(KEYS.iter().map(|k| f(k.name, key_type(k.kind))));
+    v.extend([
         f("test_episodes", UInt32),
         f("test_greedy", Boolean),
         f("test_models", Utf8),
@@ -156,7 +133,8 @@ pub fn runs_schema() -> SchemaRef {
         f("train_env_steps", UInt64),
         f("test_env_steps", UInt64),
         f("wall_s", Float64),
-    ]))
+    ]);
+    Arc::new(Schema::new(v))
 }
 
 /// The grid's axis column types, in axis order.
@@ -246,10 +224,36 @@ pub fn train_curves_batch(grid: &Grid, recs: &[RunRecord]) -> RecordBatch {
         .expect("schema matches")
 }
 
-fn enum_name<T: serde::Serialize>(v: &T) -> String {
-    match serde_json::to_value(v).expect("serialises") {
-        serde_json::Value::String(s) => s,
-        other => other.to_string(),
+/// A `runs` column of one grid key: each record's value, as the key's kind stores it.
+fn key_column(key: &crate::keys::Key<crate::config::RunConfig>, recs: &[RunRecord]) -> ArrayRef {
+    let vals = recs.iter().map(|r| key.column(KEYS, &r.config));
+    let bad = |v: Value| -> ! { unreachable!("key `{}`: value {v:?} of another kind", key.name) };
+    match key.kind {
+        Kind::F64 => Arc::new(arrow_array::Float64Array::from_iter_values(vals.map(
+            |v| match v {
+                Value::F64(x) => x,
+                v => bad(v),
+            },
+        ))),
+        Kind::U32 => Arc::new(arrow_array::UInt32Array::from_iter_values(vals.map(
+            |v| match v {
+                Value::U32(x) => x,
+                v => bad(v),
+            },
+        ))),
+        Kind::Bool => Arc::new(arrow_array::BooleanArray::from(
+            vals.map(|v| match v {
+                Value::Bool(x) => x,
+                v => bad(v),
+            })
+            .collect::<Vec<_>>(),
+        )),
+        Kind::Enum(_) => Arc::new(arrow_array::StringArray::from_iter_values(vals.map(
+            |v| match v {
+                Value::Str(s) => s,
+                v => bad(v),
+            },
+        ))),
     }
 }
 
@@ -280,40 +284,13 @@ pub fn runs_batch(recs: &[RunRecord]) -> RecordBatch {
             recs.iter().map(f).collect::<Vec<_>>(),
         ))
     };
-    let cols: Vec<ArrayRef> = vec![
+    let mut cols: Vec<ArrayRef> = vec![
         u64s(&|r| r.run_id),
         strs(&|r| r.status.as_str().to_string()),
         u64s(&|r| r.config.seed),
-        f64s(&|r| r.config.beta),
-        u32s(&|r| r.config.max_steps),
-        u32s(&|r| r.config.hidden),
-        f64s(&|r| r.config.gamma),
-        strs(&|r| enum_name(&r.config.optimizer)),
-        f64s(&|r| r.config.lr),
-        strs(&|r| enum_name(&r.config.schedule)),
-        f64s(&|r| r.config.lr_decay),
-        strs(&|r| enum_name(&r.config.schedule_unit)),
-        f64s(&|r| r.config.adam_beta1),
-        f64s(&|r| r.config.adam_beta2),
-        f64s(&|r| r.config.adam_eps),
-        u32s(&|r| r.config.episodes_per_iter),
-        u32s(&|r| r.config.m_steps),
-        u32s(&|r| r.config.train_episodes),
-        strs(&|r| enum_name(&r.config.weighting)),
-        bools(&|r| r.config.normalize),
-        strs(&|r| enum_name(&r.config.reduce)),
-        strs(&|r| enum_name(&r.config.baseline)),
-        u32s(&|r| r.config.critic_hidden),
-        f64s(&|r| r.config.effective_critic_lr()),
-        u32s(&|r| r.config.critic_steps),
-        f64s(&|r| r.config.train_model.length),
-        f64s(&|r| r.config.train_model.masspole),
-        f64s(&|r| r.config.train_model.masscart),
-        f64s(&|r| r.config.train_model.force_mag),
-        strs(&|r| r.config.env.as_str().to_string()),
-        u32s(&|r| r.config.chain.chain_length),
-        f64s(&|r| r.config.chain.fall_prob),
-        f64s(&|r| r.config.chain.fall_penalty),
+    ];
+    cols.extend(KEYS.iter().map(|k| key_column(k, recs)));
+    cols.extend([
         u32s(&|r| r.config.test_episodes),
         bools(&|r| r.config.test_greedy),
         strs(&|r| serde_json::to_string(&r.config.test_models).expect("serialises")),
@@ -321,6 +298,6 @@ pub fn runs_batch(recs: &[RunRecord]) -> RecordBatch {
         u64s(&|r| r.train_env_steps),
         u64s(&|r| r.test_env_steps),
         f64s(&|r| r.wall_s),
-    ];
+    ]);
     RecordBatch::try_new(runs_schema(), cols).expect("schema matches")
 }
