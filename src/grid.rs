@@ -962,6 +962,58 @@ fn in_train_model(k: &str) -> bool {
     entry(k).is_some_and(|k| k.field == "train_model")
 }
 
+/// Fields of a resolved `base` that hold other keys than `train_model`'s (`chain`): a
+/// mapping of those keys, serialised so while any of them differs from its default.
+fn is_key_group(f: &str) -> bool {
+    f != "train_model" && KEYS.iter().any(|k| k.field == f && k.name != f)
+}
+
+/// A key group of a resolved `base` (`chain: {chain_length: …}`), read key by key into
+/// the patch as `config:` would give them.
+struct GroupSeed<'a> {
+    field: &'a str,
+    ctx: &'a Ctx,
+}
+
+impl<'de> DeserializeSeed<'de> for GroupSeed<'_> {
+    type Value = Vec<(String, Value)>;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+        d.deserialize_map(self)
+    }
+}
+
+impl<'de> Visitor<'de> for GroupSeed<'_> {
+    type Value = Vec<(String, Value)>;
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        write!(f, "a mapping of the keys of `{}`", self.field)
+    }
+    fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<Self::Value, A::Error> {
+        let names: Vec<&str> = KEYS
+            .iter()
+            .filter(|k| k.field == self.field)
+            .map(|k| k.name)
+            .collect();
+        let (known, list) = one_of(&names);
+        let what = format!("key of `base.{}`", self.field);
+        let (mut seen, mut out) = (Vec::new(), Vec::new());
+        while let Some(k) = m.next_key_seed(FieldSeed {
+            what: &what,
+            known: &known,
+            list: &list,
+            seen: &mut seen,
+        })? {
+            let v = m.next_value_seed(ValueSeed {
+                key: &k,
+                kind: kind_of(&k).expect("known key"),
+                origin: Origin::Config(k.clone()),
+                ctx: self.ctx,
+            })?;
+            out.push((k, v));
+        }
+        Ok(out)
+    }
+}
+
 impl<'de> DeserializeSeed<'de> for BaseSeed<'_> {
     type Value = ();
     fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
@@ -982,7 +1034,9 @@ impl<'de> Visitor<'de> for BaseSeed<'_> {
             "test_greedy",
             "test_models",
         ];
-        let known = |k: &str| EXTRA.contains(&k) || (known_key(k) && !in_train_model(k));
+        let known = |k: &str| {
+            EXTRA.contains(&k) || is_key_group(k) || (known_key(k) && !in_train_model(k))
+        };
         let list = || {
             let mut v: Vec<&str> = KEYS
                 .iter()
@@ -990,6 +1044,9 @@ impl<'de> Visitor<'de> for BaseSeed<'_> {
                 .filter(|k| !in_train_model(k))
                 .collect();
             v.extend(EXTRA);
+            let mut groups: Vec<&str> = KEYS.iter().map(|k| k.field).collect();
+            groups.dedup();
+            v.extend(groups.into_iter().filter(|f| is_key_group(f)));
             v.join(", ")
         };
         let mut seen = Vec::new();
@@ -1029,6 +1086,13 @@ impl<'de> Visitor<'de> for BaseSeed<'_> {
                 "test_greedy" => self.spec.test.1 = Some(m.next_value()?),
                 "test_models" => {
                     self.spec.test.2 = Some(m.next_value_seed(ModelsSeed { resolved: true })?)
+                }
+                f if is_key_group(f) => {
+                    let p = m.next_value_seed(GroupSeed {
+                        field: f,
+                        ctx: self.ctx,
+                    })?;
+                    self.spec.config.extend(p);
                 }
                 _ => {
                     let kind = kind_of(&k).expect("known key");

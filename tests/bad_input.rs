@@ -681,3 +681,36 @@ fn critic_keys_need_baseline_critic() {
     accepted("name: t\nvariants:\n  - {baseline: none, critic_hidden: 16}\n  - {baseline: critic, critic_hidden: 8}\n");
     accepted("name: t\nconfig:\n  baseline: critic\n  critic_hidden: 8\n  critic_lr: 0.003\n  critic_steps: 2\n");
 }
+
+/// A chain dataset whose chain keys differ from their defaults resumes from its own
+/// `grid.yaml`, where those keys are grouped under `chain:` (it was refused as an unknown
+/// key of `base`); a bad value there is refused at its position.
+#[test]
+fn a_chain_dataset_with_chain_keys_resumes_from_its_own_grid() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(
+        t.path(),
+        "ch.yaml",
+        "name: ch\nconfig:\n  env: risky_chain\n  chain_length: 5\n  fall_penalty: 20.0\n  train_episodes: 4\ngrid:\n  beta: [0.0, 0.1]\n  seeds: 2\ntest:\n  episodes: 3\n",
+    );
+    let d = t.path().join("d");
+    let ds = d.display().to_string();
+    let out = rsem(&["run", &g, "--out", &ds, "--quiet", "--shard", "0/2"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let own = d.join("grid.yaml").display().to_string();
+    let out = rsem(&["run", &own, "--out", &ds, "--quiet"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(rsem(&["status", &ds]).status.code(), Some(0));
+    let text = std::fs::read_to_string(d.join("grid.yaml")).unwrap();
+    assert!(text.contains("  chain:\n    chain_length: 5\n"), "{text}");
+    refused(
+        &text.replace("    chain_length: 5\n", "    chain_length: 1\n"),
+        ":",
+        &["chain_length", "[2, 1000]"],
+    );
+    refused(
+        &text.replace("    chain_length: 5\n", "    chain_lenght: 5\n"),
+        ":",
+        &["unknown key of `base.chain` `chain_lenght`"],
+    );
+}
