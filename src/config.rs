@@ -354,7 +354,15 @@ run_config! {
     pub const KEYS;
 }
 
-enum_key_value!(OptimizerKind, Schedule, ScheduleUnit, Weighting, Reduce, Baseline, EnvKind);
+enum_key_value!(
+    OptimizerKind,
+    Schedule,
+    ScheduleUnit,
+    Weighting,
+    Reduce,
+    Baseline,
+    EnvKind
+);
 
 /// The keys of the critic (`baseline: critic`).
 const CRITIC_ONLY: Only<RunConfig> = Only {
@@ -536,11 +544,7 @@ fn check_only(c: &RunConfig) -> Result<(), ConfigError> {
         keys.extend(only.decided_by);
         return Err(ConfigError {
             keys,
-            msg: format!(
-                "key `{}`: invalid value {shown}: {}",
-                k.name,
-                (only.why)(c)
-            ),
+            msg: format!("key `{}`: invalid value {shown}: {}", k.name, (only.why)(c)),
         });
     }
     Ok(())

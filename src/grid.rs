@@ -1034,9 +1034,8 @@ impl<'de> Visitor<'de> for BaseSeed<'_> {
             "test_greedy",
             "test_models",
         ];
-        let known = |k: &str| {
-            EXTRA.contains(&k) || is_key_group(k) || (known_key(k) && !in_train_model(k))
-        };
+        let known =
+            |k: &str| EXTRA.contains(&k) || is_key_group(k) || (known_key(k) && !in_train_model(k));
         let list = || {
             let mut v: Vec<&str> = KEYS
                 .iter()

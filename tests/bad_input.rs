@@ -659,7 +659,11 @@ fn critic_keys_need_baseline_critic() {
     refused(
         "name: t\nconfig:\n  critic_hidden: 8\n",
         ":3:18",
-        &["key `critic_hidden`: invalid value 8", "baseline: none", "baseline: critic"],
+        &[
+            "key `critic_hidden`: invalid value 8",
+            "baseline: none",
+            "baseline: critic",
+        ],
     );
     refused(
         "name: t\nconfig:\n  baseline: standardize\n  critic_lr: 0.003\n",
@@ -696,10 +700,18 @@ fn a_chain_dataset_with_chain_keys_resumes_from_its_own_grid() {
     let d = t.path().join("d");
     let ds = d.display().to_string();
     let out = rsem(&["run", &g, "--out", &ds, "--quiet", "--shard", "0/2"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let own = d.join("grid.yaml").display().to_string();
     let out = rsem(&["run", &own, "--out", &ds, "--quiet"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_eq!(rsem(&["status", &ds]).status.code(), Some(0));
     let text = std::fs::read_to_string(d.join("grid.yaml")).unwrap();
     assert!(text.contains("  chain:\n    chain_length: 5\n"), "{text}");

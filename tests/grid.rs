@@ -376,7 +376,8 @@ fn doc_key_table(text: &str) -> Option<((usize, usize), Vec<Row>)> {
     let lines: Vec<&str> = text.lines().collect();
     let first = lines.iter().position(|l| {
         let c = cells(l);
-        l.trim_start().starts_with('|') && c.first().is_some_and(|c| c == "key")
+        l.trim_start().starts_with('|')
+            && c.first().is_some_and(|c| c == "key")
             && c.iter().any(|c| c == "default")
     })?;
     let header = cells(lines[first]);
@@ -388,7 +389,10 @@ fn doc_key_table(text: &str) -> Option<((usize, usize), Vec<Row>)> {
     let mut rows = Vec::new();
     for l in &lines[first + 2..=last] {
         let c = cells(l);
-        let keys: Vec<&str> = c[kc].split(',').map(|k| k.trim().trim_matches('`')).collect();
+        let keys: Vec<&str> = c[kc]
+            .split(',')
+            .map(|k| k.trim().trim_matches('`'))
+            .collect();
         let defaults: Vec<&str> = if keys.len() == 1 {
             vec![c[dc].as_str()]
         } else {
@@ -430,8 +434,12 @@ fn grid_reference_lists_the_registry_keys_and_defaults() {
     } else {
         let p = root.join("README.md");
         let t = std::fs::read_to_string(&p).unwrap();
-        let start = t.find("\n## Grid reference").expect("README has a Grid reference");
-        let end = t[start + 1..].find("\n## ").map_or(t.len(), |e| start + 1 + e);
+        let start = t
+            .find("\n## Grid reference")
+            .expect("README has a Grid reference");
+        let end = t[start + 1..]
+            .find("\n## ")
+            .map_or(t.len(), |e| start + 1 + e);
         (p, t[start..end].to_string())
     };
     let ((first, last), rows) = doc_key_table(&text)
@@ -535,8 +543,10 @@ fn runs_columns_are_the_registry_keys() {
         .collect();
     let want: Vec<&str> = KEYS.iter().map(|k| k.name).collect();
     assert_eq!(names, want);
-    let mut c = rsem::config::RunConfig::default();
-    c.lr = 0.25;
+    let c = rsem::config::RunConfig {
+        lr: 0.25,
+        ..Default::default()
+    };
     let k = rsem::keys::find(KEYS, "critic_lr").unwrap();
     assert_eq!(k.column(KEYS, &c), Value::F64(0.25));
 }
