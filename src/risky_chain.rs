@@ -59,25 +59,6 @@ impl Default for Chain {
 }
 
 impl Chain {
-    /// Validation for [`crate::config::RunConfig::check`].
-    pub fn check(&self) -> Result<(), String> {
-        let n = self.chain_length;
-        if !(2..=MAX_CHAIN_LENGTH).contains(&n) {
-            return Err(format!(
-                "chain_length must be in [2, {MAX_CHAIN_LENGTH}], got {n}"
-            ));
-        }
-        let p = self.fall_prob;
-        if !(0.0..1.0).contains(&p) {
-            return Err(format!("fall_prob must be in [0, 1), got {p}"));
-        }
-        let f = self.fall_penalty;
-        if !(f.is_finite() && f >= 0.0) {
-            return Err(format!("fall_penalty must be finite and >= 0, got {f}"));
-        }
-        Ok(())
-    }
-
     /// The worst return one episode can have: with m = min(n, max_steps) steps at most,
     /// −(m − 1) − F (a fall on the last possible step) or −m (walking to the end, or
     /// truncation), whichever is lower.
