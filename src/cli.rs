@@ -16,7 +16,9 @@ use crate::report::{run_report, Diverged, ReportOptions};
 use crate::risky_chain::Chain;
 use crate::solve::{policy_string, solve, switch_points};
 use crate::store::exact::{write_exact, Solved};
-use crate::store::{read_grid_yaml, read_manifest, verify_parts, Completeness, Refused};
+use crate::store::{
+    orphan_parts, read_grid_yaml, scan_manifest, verify_parts, Completeness, Refused,
+};
 use crate::sweep::{parse_commit_runs, run_sweep, Progress, SweepOptions};
 use clap::{Parser, Subcommand};
 use std::io::{IsTerminal, Write};
@@ -180,19 +182,28 @@ fn failure(e: anyhow::Error) -> Failure {
 
 static STDOUT_CLOSED: AtomicBool = AtomicBool::new(false);
 
-/// Print a line on stdout. If stdout is closed or full (EPIPE, ENOSPC: `| head -1`,
-/// `> /dev/full`), stop printing quietly; the command still ends with its usual status.
+/// The first stdout error other than a reader that went away, e.g. ENOSPC of
+/// `> /dev/full` or EIO: the output is lost, so the command fails like a full disk.
+static STDOUT_ERROR: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None);
+
+/// Print a line on stdout. If stdout is closed (EPIPE: `| head -1`), stop printing
+/// quietly; the command still ends with its usual status. Any other write error (a full
+/// disk, `> /dev/full`) also stops the printing, and [`run`] then fails with exit 1.
 fn say(args: std::fmt::Arguments) {
     if STDOUT_CLOSED.load(Ordering::Relaxed) {
         return;
     }
     let mut out = std::io::stdout().lock();
-    if out
-        .write_fmt(args)
-        .and_then(|_| out.write_all(b"\n"))
-        .is_err()
-    {
-        STDOUT_CLOSED.store(true, Ordering::Relaxed);
+    if let Err(e) = out.write_fmt(args).and_then(|_| out.write_all(b"\n")) {
+        stdout_failed(e);
+    }
+}
+
+fn stdout_failed(e: std::io::Error) {
+    STDOUT_CLOSED.store(true, Ordering::Relaxed);
+    if e.kind() != std::io::ErrorKind::BrokenPipe {
+        let mut first = STDOUT_ERROR.lock().unwrap_or_else(|p| p.into_inner());
+        first.get_or_insert_with(|| e.to_string());
     }
 }
 
@@ -207,8 +218,29 @@ fn load_grid(path: Option<&Path>) -> Result<Grid, GridError> {
     }
 }
 
-/// Run the parsed command; returns the exit status.
+/// Run the parsed command; returns the exit status. Output lost to a stdout that cannot
+/// be written (other than a reader that went away) is a failure, exit 1.
 pub fn run(cli: Cli) -> Result<i32, Failure> {
+    let code = run_cmd(cli)?;
+    if !STDOUT_CLOSED.load(Ordering::Relaxed) {
+        if let Err(e) = std::io::stdout().flush() {
+            stdout_failed(e);
+        }
+    }
+    let lost = STDOUT_ERROR
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .clone();
+    match lost {
+        Some(e) => Err(Failure {
+            code: 1,
+            msg: format!("cannot write to stdout: {e} (the output is incomplete)"),
+        }),
+        None => Ok(code),
+    }
+}
+
+fn run_cmd(cli: Cli) -> Result<i32, Failure> {
     match cli.cmd {
         Cmd::Run {
             grid,
@@ -218,6 +250,7 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             force,
             quiet,
         } => {
+            check_isa_env()?;
             let grid = load_grid(grid.as_deref()).map_err(bad_input)?;
             let shard = shard
                 .as_deref()
@@ -363,7 +396,10 @@ pub fn run(cli: Cli) -> Result<i32, Failure> {
             let threshold = threshold
                 .or_else(|| crate::report::chain::default_threshold(&dir))
                 .unwrap_or(150.0);
-            check_report_args(&dir, sigma, window, threshold, &by, reps)?;
+            check_report_args(&dir, sigma, window, threshold, &by, reps, x.as_deref())?;
+            if let Some(w) = worst_return.filter(|w| !w.is_finite()) {
+                return Err(bad_input(format!("--worst-return {w}: must be finite")));
+            }
             if let Some(b) = ce_beta.iter().find(|b| !b.is_finite()) {
                 return Err(bad_input(format!("--ce-beta {b}: values must be finite")));
             }
@@ -532,6 +568,47 @@ fn check_threads(t: usize, grid: &Grid, shard: Option<(u64, u64)>) -> Result<usi
     Ok(t)
 }
 
+/// Most bootstrap resamples `--reps` accepts: the resamples of a statistic are held at
+/// once, so an unbounded count would exhaust memory (or overflow its size) before any
+/// statistic was computed. 500× the default, ample for p-values at any usual level.
+pub const MAX_REPS: usize = 1_000_000;
+
+/// `RSEM_ISA`, when set and not empty, must name a kernel path: a mistyped one would
+/// otherwise run the best available path unnoticed, and a benchmark would measure what it
+/// did not ask for. A named path this CPU lacks still falls back to the best one, with a
+/// warning.
+fn check_isa_env() -> Result<(), Failure> {
+    use crate::simd::Isa;
+    let Some(v) = std::env::var_os("RSEM_ISA").filter(|v| !v.is_empty()) else {
+        return Ok(());
+    };
+    let named = v.to_str().and_then(|s| {
+        Isa::ALL
+            .into_iter()
+            .find(|i| i.name().eq_ignore_ascii_case(s.trim()))
+    });
+    match named {
+        Some(i) if !i.available() => {
+            eprintln!(
+                "[rsem] RSEM_ISA={}: this CPU cannot run it; using {}",
+                i.name(),
+                Isa::selected().name()
+            );
+            Ok(())
+        }
+        Some(_) => Ok(()),
+        None => {
+            let names: Vec<&str> = Isa::ALL.iter().map(|i| i.name()).collect();
+            Err(bad_input(format!(
+                "RSEM_ISA={:?}: not an instruction-set path; accepted: {} (or unset: the best \
+                 this CPU has)",
+                v.to_string_lossy(),
+                names.join(", ")
+            )))
+        }
+    }
+}
+
 /// `rsem report`'s options and DIR, refused (exit 2) before anything is read or written.
 fn check_report_args(
     dir: &Path,
@@ -540,6 +617,7 @@ fn check_report_args(
     threshold: f64,
     by: &[String],
     reps: usize,
+    x: Option<&str>,
 ) -> Result<(), Failure> {
     if !(sigma > 0.0 && sigma < 1.0) {
         return Err(bad_input(format!("--sigma {sigma}: must be in (0, 1)")));
@@ -552,8 +630,10 @@ fn check_report_args(
             "--threshold {threshold}: must be finite"
         )));
     }
-    if reps == 0 {
-        return Err(bad_input("--reps 0: must be at least 1"));
+    if reps == 0 || reps > MAX_REPS {
+        return Err(bad_input(format!(
+            "--reps {reps}: must be in 1 ..= {MAX_REPS}"
+        )));
     }
     let has_parts = std::fs::read_dir(dir.join("test_returns")).is_ok_and(|rd| {
         rd.flatten()
@@ -566,17 +646,47 @@ fn check_report_args(
             dir.join("test_returns").display()
         )));
     }
-    let own = dir.join("grid.yaml");
-    if own.exists() && !by.is_empty() {
-        let g = Grid::load(&own).map_err(bad_input)?;
-        let axes = g.axis_names();
-        for a in by {
-            if !axes.contains(a) && a != "model" && a != "model_length" {
-                return Err(bad_input(format!(
-                    "--by {a}: unknown axis; the dataset's axes are {} (and `model`)",
-                    axes.join(", ")
-                )));
-            }
+    if by.is_empty() && x.is_none() {
+        return Ok(());
+    }
+    // A dataset without grid.yaml (made by hand) is checked by the report itself.
+    let Some((_, g)) = read_grid_yaml(dir).map_err(|e| bad_input(format!("{e:#}")))? else {
+        return Ok(());
+    };
+    let axes = g.axis_names();
+    for a in by {
+        if !axes.contains(a) && a != "model" && a != "model_length" {
+            return Err(bad_input(format!(
+                "--by {a}: unknown axis; the dataset's axes are {} (and `model`)",
+                axes.join(", ")
+            )));
+        }
+    }
+    if let Some(x) = x {
+        use crate::grid::Kind;
+        let numeric: Vec<&String> = axes
+            .iter()
+            .zip(g.axis_kinds())
+            .filter(|(_, k)| matches!(k, Some(Kind::F64 | Kind::U32)))
+            .map(|(a, _)| a)
+            .collect();
+        if !numeric.iter().any(|a| *a == x) {
+            let why = if x == "seed" {
+                "seeds are replicates, not an axis to plot against"
+            } else if axes.iter().any(|a| a == x) {
+                "not a numeric axis"
+            } else {
+                "unknown axis"
+            };
+            let list: Vec<String> = numeric.iter().map(|a| format!("`{a}`")).collect();
+            return Err(bad_input(format!(
+                "--x {x}: {why}; the dataset's numeric axes are {}",
+                if list.is_empty() {
+                    "none".to_string()
+                } else {
+                    list.join(", ")
+                }
+            )));
         }
     }
     Ok(())
@@ -605,7 +715,7 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
             return Ok(3);
         }
     }
-    let entries = read_manifest(dir).map_err(failure)?;
+    let (entries, corrupt) = scan_manifest(dir).map_err(failure)?;
     let c = Completeness::of(&stored, &entries);
     let total = c.total;
     let missing = &c.missing;
@@ -631,15 +741,20 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
         say!("missing: {} runs: {}", missing.len(), id_ranges(missing));
         for &n in &c.shard_ns {
             let by_shard = c.missing_by_shard(n);
-            let parts: Vec<String> = by_shard
-                .iter()
-                .map(|(i, c)| format!("{i}/{n}: {c}"))
-                .collect();
-            say!("missing by shard (of {n}): {}", parts.join(", "));
-            for i in by_shard.keys() {
+            say!(
+                "missing by shard (of {n}): {}",
+                capped(by_shard.iter().map(|(i, c)| format!("{i}/{n}: {c}")))
+            );
+            for i in by_shard.keys().take(STATUS_COMMANDS_MAX) {
                 say!(
                     "  rsem run {grid_arg} --out {} --shard {i}/{n}",
                     dir.display()
+                );
+            }
+            if by_shard.len() > STATUS_COMMANDS_MAX {
+                say!(
+                    "  … and {} more shards of {n} like these",
+                    by_shard.len() - STATUS_COMMANDS_MAX
                 );
             }
         }
@@ -647,9 +762,9 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
     }
     if !dups.is_empty() {
         say!(
-            "DUPLICATED: {} runs appear more than once: {:?}",
+            "DUPLICATED: {} runs appear more than once: {}",
             dups.len(),
-            dups
+            capped(dups.iter().map(|(i, n)| format!("run {i} ×{n}")))
         );
     }
     if !unknown.is_empty() {
@@ -667,14 +782,38 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
         .collect();
     if !foreign.is_empty() {
         say!(
-            "FOREIGN: {} parts were committed to another dataset (dataset_id differs from {}): {}",
+            "FOREIGN: {} parts were committed to another dataset (dataset_id differs from {}): {}; \
+             `rsem run {grid_arg} --out {}` moves them to {} and runs their runs again",
             foreign.len(),
             own.display(),
-            foreign.join(", ")
+            capped(foreign.iter().map(|p| p.to_string())),
+            dir.display(),
+            dir.join("quarantine").display()
+        );
+    }
+    for c in corrupt.iter().take(STATUS_LIST_MAX) {
+        say!(
+            "CORRUPT: manifest entry {}: {}",
+            c.path.display(),
+            c.problem
+        );
+    }
+    if corrupt.len() > STATUS_LIST_MAX {
+        say!(
+            "CORRUPT: … and {} more manifest entries",
+            corrupt.len() - STATUS_LIST_MAX
+        );
+    }
+    if !corrupt.is_empty() {
+        say!(
+            "corrupt manifest entries: `rsem run {grid_arg} --out {}` moves them (and their \
+             parts' files) to {} and runs every run no other entry holds again",
+            dir.display(),
+            dir.join("quarantine").display()
         );
     }
     let (bad, unverifiable) = verify_parts(dir, &entries);
-    for b in &bad {
+    for b in bad.iter().take(STATUS_LIST_MAX) {
         let mut ids = b.run_ids.clone();
         ids.sort_unstable();
         say!(
@@ -683,6 +822,9 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
             id_ranges(&ids),
             b.problems.join("; ")
         );
+    }
+    if bad.len() > STATUS_LIST_MAX {
+        say!("CORRUPT: … and {} more parts", bad.len() - STATUS_LIST_MAX);
     }
     if !bad.is_empty() {
         say!(
@@ -700,29 +842,24 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
     // Part files no manifest entry names: left by a crash between the renames of a commit.
     // Readers that glob the directories would see their rows, so they make the dataset
     // inconsistent until the next `rsem run` on DIR removes them.
-    let named: std::collections::HashSet<&str> = entries.iter().map(|e| e.part.as_str()).collect();
-    let mut orphans = Vec::new();
-    for t in crate::store::ALL_TABLES {
-        if let Ok(rd) = std::fs::read_dir(dir.join(t)) {
-            for e in rd.flatten() {
-                let p = e.path();
-                let stem = p
-                    .file_stem()
-                    .map(|s| s.to_string_lossy().to_string())
-                    .unwrap_or_default();
-                if p.extension().is_some_and(|x| x == "parquet") && !named.contains(stem.as_str()) {
-                    orphans.push(p.display().to_string());
-                }
-            }
-        }
-    }
+    // The files of corrupt entries are not orphans: the resume moves them with the entry.
+    let named: std::collections::HashSet<&str> = entries
+        .iter()
+        .map(|e| e.part.as_str())
+        .chain(corrupt.iter().map(|c| c.part.as_str()))
+        .collect();
+    let orphans: Vec<String> = orphan_parts(dir, &named)
+        .map_err(failure)?
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect();
     if !orphans.is_empty() {
         say!(
             "UNCOMMITTED: {} part files without a manifest entry (a crash mid-commit; \
              `rsem run {grid_arg} --out {}` removes them): {}",
             orphans.len(),
             dir.display(),
-            orphans.join(", ")
+            capped(orphans.iter().cloned())
         );
     }
     let mut ok = missing.is_empty()
@@ -730,6 +867,7 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
         && unknown.is_empty()
         && orphans.is_empty()
         && bad.is_empty()
+        && corrupt.is_empty()
         && foreign.is_empty();
     let single = dir.join("runs.parquet");
     if ok && !single.is_file() {
@@ -744,11 +882,37 @@ fn status(dir: &Path, grid_path: Option<&Path>) -> Result<i32, Failure> {
     Ok(if ok { 0 } else { 3 })
 }
 
-/// "0-4, 7, 9-10" from sorted ids.
+/// Most items (id ranges, shards, parts, files) one `rsem status` line lists: a dataset of
+/// many shards or parts would otherwise print a line per item, megabytes of them.
+const STATUS_LIST_MAX: usize = 20;
+
+/// Most `rsem run … --shard I/N` commands `rsem status` prints.
+const STATUS_COMMANDS_MAX: usize = 10;
+
+/// The first [`STATUS_LIST_MAX`] of `items`, comma-separated, then how many more.
+fn capped(items: impl ExactSizeIterator<Item = String>) -> String {
+    let n = items.len();
+    let mut s: Vec<String> = items.take(STATUS_LIST_MAX).collect();
+    if n > STATUS_LIST_MAX {
+        s.push(format!("… and {} more", n - STATUS_LIST_MAX));
+    }
+    s.join(", ")
+}
+
+/// "0-4, 7, 9-10" from sorted ids (at most [`STATUS_LIST_MAX`] ranges, then how many more).
 fn id_ranges(ids: &[u64]) -> String {
     let mut out = Vec::new();
     let mut i = 0;
+    let mut more = 0usize;
     while i < ids.len() {
+        if out.len() == STATUS_LIST_MAX {
+            more += 1;
+            while i + 1 < ids.len() && ids[i + 1] == ids[i] + 1 {
+                i += 1;
+            }
+            i += 1;
+            continue;
+        }
         let mut j = i;
         while j + 1 < ids.len() && ids[j + 1] == ids[j] + 1 {
             j += 1;
@@ -759,6 +923,9 @@ fn id_ranges(ids: &[u64]) -> String {
             format!("{}-{}", ids[i], ids[j])
         });
         i = j + 1;
+    }
+    if more > 0 {
+        out.push(format!("… and {more} more ranges"));
     }
     out.join(", ")
 }

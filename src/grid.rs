@@ -1045,9 +1045,14 @@ impl<'de> Visitor<'de> for VariantsSeed<'_> {
     }
     fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<Variant>, A::Error> {
         let mut out: Vec<Variant> = Vec::new();
-        while let Some(v) = seq.next_element_seed(PatchSeed(self.0, Some(&out)))? {
+        while let Some(mut v) = seq.next_element_seed(PatchSeed(self.0, Some(&out)))? {
             if run_count(&[], out.len() + 1).is_none() {
                 return Err(too_many_runs());
+            }
+            // Keys in the first variant's order (they are the same keys): the order
+            // within a mapping means nothing, and grids are compared as parsed.
+            if let Some(first) = out.first() {
+                v.sort_by_key(|(k, _)| first.0.iter().position(|(f, _)| f == k));
             }
             out.push(Variant(v));
         }

@@ -630,3 +630,185 @@ fn commit_runs_variable_is_validated() {
         );
     }
 }
+
+/// `--reps` is bounded at the edge (u64::MAX overflowed the resamples' capacity and
+/// panicked, 2^32 aborted, 10^9 took 13 GB); `--worst-return` must be finite; `--x` must
+/// be a numeric axis of the dataset (seed, a string axis and an unknown name exited 1,
+/// after the dataset was read). Each exits 2 naming the flag and value; nothing written.
+#[test]
+fn report_reps_worst_return_and_x_are_checked_at_the_edge() {
+    let t = tempfile::tempdir().unwrap();
+    let text = OK.replace(
+        "  seeds: 2\n",
+        "  baseline: [none, standardize]\n  seeds: 2\n",
+    );
+    let g = grid_file(t.path(), "ok.yaml", &text);
+    let d = t.path().join("d");
+    let ds = d.display().to_string();
+    let out = rsem(&["run", &g, "--out", &ds, "--quiet"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let cases: &[(&[&str], &[&str])] = &[
+        (
+            &["--reps", "18446744073709551615"],
+            &["--reps 18446744073709551615", "1000000"],
+        ),
+        (&["--reps", "4294967296"], &["--reps 4294967296"]),
+        (&["--reps", "1000000001"], &["--reps 1000000001"]),
+        (
+            &["--worst-return", "nan"],
+            &["--worst-return NaN", "finite"],
+        ),
+        (
+            &["--worst-return", "inf"],
+            &["--worst-return inf", "finite"],
+        ),
+        (
+            &["--worst-return", "-inf"],
+            &["--worst-return -inf", "finite"],
+        ),
+        (&["--x", "seed"], &["--x seed", "`beta`"]),
+        (
+            &["--x", "baseline"],
+            &["--x baseline", "not a numeric axis"],
+        ),
+        (
+            &["--x", "nosuch"],
+            &["--x nosuch", "unknown axis", "`beta`"],
+        ),
+    ];
+    for (extra, needles) in cases {
+        let mut args = vec!["report", ds.as_str(), "--quiet"];
+        args.extend_from_slice(extra);
+        let out = rsem(&args);
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {err}");
+        for n in *needles {
+            assert!(err.contains(n), "{extra:?}: expected {n:?} in {err}");
+        }
+        assert!(!err.contains("panicked"), "{err}");
+        assert!(!d.join("report").exists(), "{extra:?}: nothing written");
+    }
+    let out = rsem(&["report", &ds, "--quiet", "--reps", "10", "--x", "beta"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A mistyped `RSEM_ISA` used to run the best path silently; now it exits 2 naming the
+/// variable, the value and the accepted paths, before anything is written.
+#[test]
+fn rsem_isa_must_name_a_kernel_path() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "ok.yaml", OK);
+    let never = t.path().join("never");
+    for v in ["garbage", "sse2", "neon", "avx"] {
+        let out = std::process::Command::new(bin())
+            .args(["run", &g, "--out", &never.display().to_string(), "--quiet"])
+            .env("RSEM_ISA", v)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{v}: {err}");
+        assert!(
+            err.contains(&format!("RSEM_ISA=\"{v}\"")) && err.contains("portable, avx2, avx512"),
+            "{v}: {err}"
+        );
+        assert!(!never.exists(), "{v}: nothing written");
+    }
+    for v in ["", "portable", "PORTABLE"] {
+        let d = t.path().join(format!("ok{v}"));
+        let out = std::process::Command::new(bin())
+            .args(["run", &g, "--out", &d.display().to_string(), "--quiet"])
+            .env("RSEM_ISA", v)
+            .output()
+            .unwrap();
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{v:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
+
+/// `--out` naming an existing file, and a DIR holding another grid's dataset, are
+/// refusals before anything is written (exit 2, as promised), not failures (exit 1).
+#[test]
+fn out_that_is_a_file_or_another_grids_dataset_exits_2() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "ok.yaml", OK);
+    let file = t.path().join("file");
+    std::fs::write(&file, "mine").unwrap();
+    let out = rsem(&["run", &g, "--out", &file.display().to_string(), "--quiet"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("--out {}", file.display())) && err.contains("not a directory"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "mine");
+    let d = t.path().join("d");
+    let ds = d.display().to_string();
+    assert!(rsem(&["run", &g, "--out", &ds, "--quiet"]).status.success());
+    let before = std::fs::read_to_string(d.join("grid.yaml")).unwrap();
+    let other = grid_file(
+        t.path(),
+        "other.yaml",
+        &OK.replace("name: ok", "name: other"),
+    );
+    let out = rsem(&["run", &other, "--out", &ds, "--quiet"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("different grid") && err.contains("`ok`"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(d.join("grid.yaml")).unwrap(),
+        before
+    );
+}
+
+/// The order of the keys inside a variant means nothing: a grid whose variants list
+/// their keys in another order is the same grid and resumes its dataset (it was refused
+/// as "a different grid").
+#[test]
+fn reordering_the_keys_of_a_variant_is_the_same_grid() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "ok.yaml", VARIANTS_OK);
+    let d = t.path().join("d");
+    let ds = d.display().to_string();
+    let out = rsem(&["run", &g, "--out", &ds, "--quiet", "--shard", "0/2"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let reordered = VARIANTS_OK.replace(
+        "{baseline: batch_mean, episodes_per_iter: 2}",
+        "{episodes_per_iter: 2, baseline: batch_mean}",
+    );
+    assert_ne!(reordered, VARIANTS_OK);
+    let r = grid_file(t.path(), "reordered.yaml", &reordered);
+    assert_eq!(
+        rsem(&["status", &ds, &r]).status.code(),
+        Some(3),
+        "incomplete, not MISMATCH"
+    );
+    let st = rsem(&["status", &ds, &r]);
+    assert!(!String::from_utf8_lossy(&st.stdout).contains("MISMATCH"));
+    let out = rsem(&["run", &r, "--out", &ds]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("4 already committed, 4 committed now"),
+        "{err}"
+    );
+    assert_eq!(rsem(&["status", &ds, &g]).status.code(), Some(0));
+}

@@ -290,7 +290,8 @@ fn foreign_dataset_is_refused_unless_force() {
     let a = t.path().join("a");
     ok(&run_into(&g, &a, &[]));
     let out = run_into(&other, &a, &[]);
-    assert_eq!(out.status.code(), Some(1));
+    // A refusal before anything is written.
+    assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("different grid") && err.contains("--force"),

@@ -490,36 +490,51 @@ fn held_lock_prints_that_it_waits_for_another_process() {
     assert!(child.wait().unwrap().success());
 }
 
+/// A full stdout (`> /dev/full`) loses the output: it fails like a full disk, exit 1
+/// with a message naming stdout (it was ignored: exit 0, no message), without a panic.
 #[test]
-fn closed_or_full_stdout_ends_quietly() {
+fn full_stdout_is_a_failure_like_a_full_disk() {
+    if !Path::new("/dev/full").exists() {
+        return;
+    }
     let t = tempfile::tempdir().unwrap();
     let g = grid_file(t.path(), "tiny.yaml", TINY);
     let d = t.path().join("d");
     ok(&run_into(&g, &d, &[]));
-    if Path::new("/dev/full").exists() {
-        for args in [vec!["grid", g.as_str()], vec!["status", &s(&d)]] {
-            let full = std::fs::OpenOptions::new()
-                .write(true)
-                .open("/dev/full")
-                .unwrap();
-            let out = Command::new(bin())
-                .args(&args)
-                .stdout(Stdio::from(full))
-                .output()
-                .unwrap();
-            assert_eq!(
-                out.status.code(),
-                Some(0),
-                "{args:?}: {}",
-                text(&out.stderr)
-            );
-            assert!(
-                !text(&out.stderr).contains("panicked"),
-                "{}",
-                text(&out.stderr)
-            );
-        }
+    let chain = grid_file(
+        t.path(),
+        "chain.yaml",
+        "name: chain\nconfig:\n  env: risky_chain\ngrid:\n  beta: [-0.1, 0.1]\n",
+    );
+    let solved = s(&t.path().join("solved"));
+    for args in [
+        vec!["grid", g.as_str()],
+        vec!["status", &s(&d)],
+        vec!["solve", &chain, "--out", &solved],
+        vec!["diff", &s(&d), &s(&d)],
+    ] {
+        let full = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .unwrap();
+        let out = Command::new(bin())
+            .args(&args)
+            .stdout(Stdio::from(full))
+            .output()
+            .unwrap();
+        let err = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains("cannot write to stdout"), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
     }
+}
+
+#[test]
+fn closed_stdout_ends_quietly() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let d = t.path().join("d");
+    ok(&run_into(&g, &d, &[]));
     // A reader that went away before rsem wrote (like `| head -0`): EPIPE.
     let dd = s(&d);
     for args in [
@@ -547,4 +562,222 @@ fn closed_or_full_stdout_ends_quietly() {
             text(&out.stderr)
         );
     }
+}
+
+/// Commit `TINY` one run per part into `d` (and a clean copy into `clean`); returns the
+/// parts' names.
+fn one_run_parts(g: &str, d: &Path, clean: &Path) -> Vec<String> {
+    let out = Command::new(bin())
+        .args(["run", g, "--out", &s(d), "--quiet", "--threads", "1"])
+        .env("RSEM_COMMIT_RUNS", "1")
+        .output()
+        .unwrap();
+    ok(&out);
+    ok(&run_into(g, clean, &[]));
+    manifest_files(d)
+        .iter()
+        .map(|p| p.file_stem().unwrap().to_string_lossy().to_string())
+        .collect()
+}
+
+/// Manifest entries that are garbage or truncated JSON: `status` names each and exits 3
+/// (it exited 1), and a resume moves them and their parts to quarantine/ and runs their
+/// runs again (it refused with exit 1, so the dataset could never be completed).
+#[test]
+fn corrupt_manifest_entries_are_named_by_status_and_healed_by_resume() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let (d, clean) = (t.path().join("d"), t.path().join("clean"));
+    let parts = one_run_parts(&g, &d, &clean);
+    let m = |i: usize| d.join("manifest").join(format!("{}.json", parts[i]));
+    std::fs::write(m(0), b"\x00garbage\xff").unwrap();
+    let j = std::fs::read_to_string(m(1)).unwrap();
+    std::fs::write(m(1), &j[..j.len() / 2]).unwrap();
+    let st = rsem(&["status", &s(&d)]);
+    let so = text(&st.stdout);
+    assert_eq!(st.status.code(), Some(3), "{so}{}", text(&st.stderr));
+    for i in [0, 1] {
+        assert!(
+            so.contains(&format!("CORRUPT: manifest entry {}", s(&m(i)))),
+            "{so}"
+        );
+    }
+    assert!(
+        so.contains(&format!(
+            "rsem run {} --out {}",
+            s(&d.join("grid.yaml")),
+            s(&d)
+        )),
+        "{so}"
+    );
+    assert!(so.contains("incomplete"), "{so}");
+    let res = run_into(&g, &d, &[]);
+    ok(&res);
+    for i in [0, 1] {
+        assert!(d
+            .join("quarantine")
+            .join(format!("{}.json", parts[i]))
+            .exists());
+        assert!(d
+            .join("quarantine")
+            .join(format!("test_returns-{}.parquet", parts[i]))
+            .exists());
+    }
+    let st = rsem(&["status", &s(&d)]);
+    assert_eq!(st.status.code(), Some(0), "{}", text(&st.stdout));
+    assert_same_dataset(&d, &clean);
+}
+
+/// Entries committed to another dataset id (grid.yaml's id edited, or the file replaced
+/// by another copy of the grid) are FOREIGN to `status`; a resume used to count them as
+/// committed ("complete"), so the dataset could never be completed. Now it quarantines
+/// them and runs their runs again.
+#[test]
+fn entries_of_another_dataset_id_are_rerun_on_resume() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let (d, clean) = (t.path().join("d"), t.path().join("clean"));
+    ok(&run_into(&g, &d, &["--shard", "0/2"]));
+    ok(&run_into(&g, &clean, &[]));
+    let old = grid_id(&d);
+    let own = d.join("grid.yaml");
+    let text0 = std::fs::read_to_string(&own).unwrap();
+    std::fs::write(
+        &own,
+        text0.replace(&old, "0123456789abcdef0123456789abcdef"),
+    )
+    .unwrap();
+    let st = rsem(&["status", &s(&d)]);
+    assert_eq!(st.status.code(), Some(3));
+    assert!(text(&st.stdout).contains("FOREIGN"), "{}", text(&st.stdout));
+    let res = run_into(&g, &d, &[]);
+    ok(&res);
+    let st = rsem(&["status", &s(&d)]);
+    assert_eq!(st.status.code(), Some(0), "{}", text(&st.stdout));
+    assert!(entry_ids(&d)
+        .iter()
+        .all(|i| i == "0123456789abcdef0123456789abcdef"));
+    let df = rsem(&["diff", &s(&d), &s(&clean)]);
+    assert_eq!(df.status.code(), Some(0), "{}", text(&df.stdout));
+}
+
+/// Orphan cleanup removes only what a crash mid-commit leaves (regular files named like
+/// rsem's parts that no entry names). It used to delete every file no entry names: the
+/// user's notes, and the file a committed part had been moved to and linked from, after
+/// which the resume said "complete" and `status` CORRUPT.
+#[test]
+fn orphan_cleanup_leaves_files_rsem_did_not_write() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let (d, clean) = (t.path().join("d"), t.path().join("clean"));
+    ok(&run_into(&g, &d, &["--shard", "0/2"]));
+    ok(&run_into(&g, &clean, &[]));
+    let part = manifest_files(&d)[0]
+        .file_stem()
+        .unwrap()
+        .to_string_lossy()
+        .to_string();
+    let tr = d.join("test_returns");
+    let committed = tr.join(format!("{part}.parquet"));
+    let moved = tr.join("keep.parquet");
+    std::fs::rename(&committed, &moved).unwrap();
+    std::os::unix::fs::symlink(&moved, &committed).unwrap();
+    let notes = d.join("runs").join("notes.txt");
+    std::fs::write(&notes, "mine").unwrap();
+    let orphan = tr.join("part-99999999-deadbeef.parquet");
+    std::fs::copy(&moved, &orphan).unwrap();
+    ok(&run_into(&g, &d, &[]));
+    assert!(moved.exists(), "the linked-to part file was deleted");
+    assert!(notes.exists(), "a file rsem did not write was deleted");
+    assert!(!orphan.exists(), "a crash's orphan part stays removed");
+    let st = rsem(&["status", &s(&d)]);
+    assert_eq!(st.status.code(), Some(0), "{}", text(&st.stdout));
+    let df = rsem(&["diff", &s(&d), &s(&clean)]);
+    assert_eq!(df.status.code(), Some(0), "{}", text(&df.stdout));
+}
+
+/// `status` of a dataset sharded 100 000 ways printed a line and a command per shard
+/// that misses runs (1.7 MB); it now lists a bounded number and says how many more.
+#[test]
+fn status_of_a_many_way_sharded_dataset_is_summarised() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(
+        t.path(),
+        "wide.yaml",
+        "name: wide\nconfig:\n  train_episodes: 1\n  max_steps: 10\ngrid:\n  seeds: 100000\ntest:\n  episodes: 1\n",
+    );
+    let d = t.path().join("d");
+    ok(&run_into(&g, &d, &["--shard", "0/100000"]));
+    let st = rsem(&["status", &s(&d)]);
+    let so = text(&st.stdout);
+    assert_eq!(st.status.code(), Some(3), "{so}");
+    assert!(
+        so.len() < 8192,
+        "{} bytes: {}",
+        so.len(),
+        &so[..2000.min(so.len())]
+    );
+    assert!(so.contains("1 of 100000 runs committed"), "{so}");
+    assert!(so.contains("missing: 99999 runs: 1-99999"), "{so}");
+    assert!(
+        so.contains("missing by shard (of 100000): 1/100000: 1, "),
+        "{so}"
+    );
+    assert!(so.contains("… and 99979 more"), "{so}");
+    assert!(so.contains("… and 99989 more shards"), "{so}");
+    assert!(
+        so.contains(&format!(
+            "to complete: rsem run {} --out {}",
+            s(&d.join("grid.yaml")),
+            s(&d)
+        )),
+        "{so}"
+    );
+}
+
+/// A FIFO (or any non-regular file) as `DIR/grid.yaml`: `run` blocked opening it while
+/// holding `.inuse`; now `run` and `status` refuse it at once (exit 2) naming it.
+#[test]
+fn a_grid_yaml_that_is_not_a_regular_file_is_refused() {
+    let t = tempfile::tempdir().unwrap();
+    let g = grid_file(t.path(), "tiny.yaml", TINY);
+    let d = t.path().join("d");
+    std::fs::create_dir(&d).unwrap();
+    let fifo = d.join("grid.yaml");
+    let mk = Command::new("mkfifo").arg(&fifo).status().unwrap();
+    assert!(mk.success());
+    for args in [
+        vec!["run", g.as_str(), "--out", &s(&d), "--quiet"],
+        vec!["status", &s(&d)],
+        vec!["report", &s(&d), "--quiet"],
+    ] {
+        let mut child = Command::new(bin())
+            .args(&args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let t0 = Instant::now();
+        while child.try_wait().unwrap().is_none() {
+            if t0.elapsed() > Duration::from_secs(60) {
+                child.kill().unwrap();
+                let _ = child.wait();
+                panic!("{args:?}: still blocked after 60 s");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let (code, err) = finish(child);
+        assert_eq!(code, Some(2), "{args:?}: {err}");
+        if args[0] != "report" {
+            assert!(
+                err.contains(&s(&fifo)) && err.contains("not a regular file"),
+                "{args:?}: {err}"
+            );
+        }
+    }
+    let names: Vec<String> = std::fs::read_dir(&d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    assert_eq!(names, ["grid.yaml"], "nothing written");
 }

@@ -206,16 +206,31 @@ fn finite_range(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)> {
 /// Range padded by `frac` of its span on both sides; degenerate ranges are
 /// widened; `None` becomes `0..1`.
 fn padded(r: Option<(f64, f64)>, frac: f64) -> (f64, f64) {
-    match r {
+    // Halves: the span of values near ±f64::MAX (a worst return of −1.8e308) overflows.
+    let (lo, hi) = match r {
         None => (0.0, 1.0),
-        Some((lo, hi)) if hi - lo <= f64::EPSILON * (lo.abs() + hi.abs()).max(1.0) => {
+        Some((lo, hi))
+            if hi / 2.0 - lo / 2.0 <= f64::EPSILON * (lo.abs() / 2.0 + hi.abs() / 2.0).max(0.5) =>
+        {
             let d = (lo.abs() * 0.05).max(0.5);
             (lo - d, hi + d)
         }
         Some((lo, hi)) => {
-            let d = (hi - lo) * frac;
-            (lo - d, hi + d)
+            let d = (hi / 2.0 - lo / 2.0) * frac;
+            (lo - d - d, hi + d + d)
         }
+    };
+    finite_span(lo, hi)
+}
+
+/// `lo..hi` narrowed to what plotters can lay out: finite ends and a finite span (an
+/// infinite one makes its tick search loop forever).
+fn finite_span(lo: f64, hi: f64) -> (f64, f64) {
+    let (lo, hi) = (lo.max(-f64::MAX), hi.min(f64::MAX));
+    if (hi - lo).is_finite() {
+        (lo, hi)
+    } else {
+        (lo.max(-f64::MAX / 2.0), hi.min(f64::MAX / 2.0))
     }
 }
 

@@ -80,11 +80,48 @@ fn sanitize(s: &str) -> String {
         .collect()
 }
 
+/// A value as it appears in a file name: a float whose shortest decimal form is long
+/// (`1e-300` written out has over 300 digits) in exponent form, whichever is shorter.
+fn name_value(v: &AxisValue) -> String {
+    let s = v.to_string();
+    match v {
+        AxisValue::Float(x) => {
+            let e = format!("{x:e}");
+            if e.len() < s.len() {
+                e
+            } else {
+                s
+            }
+        }
+        _ => s,
+    }
+}
+
+/// Longest figure file stem (bytes): with `.png`/`.svg` it stays below the 255 bytes a
+/// file name may have on common file systems, whatever the axes and their values.
+const MAX_STEM: usize = 200;
+
+/// `name`, or where it is longer than [`MAX_STEM`] its start and a hash of the whole
+/// name (distinct facets keep distinct names; the report lists each file's facet).
+fn bounded_stem(name: String) -> String {
+    if name.len() <= MAX_STEM {
+        return name;
+    }
+    let mut h = twox_hash::XxHash64::with_seed(0);
+    std::hash::Hasher::write(&mut h, name.as_bytes());
+    let tag = format!("_{:016x}", std::hash::Hasher::finish(&h));
+    let mut cut = MAX_STEM - tag.len();
+    while !name.is_char_boundary(cut) {
+        cut -= 1;
+    }
+    format!("{}{tag}", &name[..cut])
+}
+
 impl Facet {
     fn suffix(&self) -> String {
         let mut s = String::new();
         for (a, v) in &self.axes {
-            let _ = write!(s, "_{}-{}", sanitize(a), sanitize(&v.to_string()));
+            let _ = write!(s, "_{}-{}", sanitize(a), sanitize(&name_value(v)));
         }
         if let Some(m) = self.model {
             let _ = write!(s, "_model-{m}");
@@ -350,7 +387,7 @@ pub fn figures(
     // The stem may contain dots (e.g. `_alpha-0.01`): append the extension
     // to the stem text, as plot.rs does, instead of `with_extension`.
     let mut push = |kind: &'static str, facet: &Facet, models: &[ModelInfo]| -> (PathBuf, String) {
-        let name = format!("{kind}{}", facet.suffix());
+        let name = bounded_stem(format!("{kind}{}", facet.suffix()));
         let desc = facet.describe(models);
         out.push(FigureFile {
             kind,

@@ -203,17 +203,30 @@ pub fn dataset_id_of(grid_yaml: &str) -> Option<String> {
 
 /// Read `DIR/grid.yaml`: its dataset id and its grid (compared as a parsed grid, so an
 /// added newline or comment does not make it another grid).
+///
+/// Only a regular file (or a link to one) is read: opening a FIFO or a device would block
+/// or never end, while this process holds the dataset's locks.
 pub fn read_grid_yaml(dir: &Path) -> Result<Option<(Option<String>, Grid)>> {
     let p = dir.join("grid.yaml");
-    let text = match fs::read_to_string(&p) {
-        Ok(t) => t,
+    match fs::metadata(&p) {
+        Ok(m) if m.is_file() => {}
+        Ok(_) => {
+            return Err(Refused(format!(
+                "{} is not a regular file (a FIFO, device, socket or directory): not an rsem \
+                 dataset's grid.yaml; use another --out, or remove it",
+                p.display()
+            ))
+            .into())
+        }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(e).with_context(|| format!("cannot read {}", p.display())),
-    };
-    let mut grid =
-        Grid::parse(&text, &p.display().to_string()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    let mut grid = Grid::load(&p).map_err(|e| Refused(e.to_string()))?;
     // The id is returned on its own: grids are compared without it.
-    let id = grid.dataset_id.take().or_else(|| dataset_id_of(&text));
+    let id = grid
+        .dataset_id
+        .take()
+        .or_else(|| fs::read_to_string(&p).ok().and_then(|t| dataset_id_of(&t)));
     Ok(Some((id, grid)))
 }
 
@@ -483,6 +496,19 @@ impl Dataset {
         if force && dir.is_dir() {
             check_forcible(dir)?;
         }
+        if dir.exists() && !dir.is_dir() {
+            return Err(Refused(format!(
+                "--out {}: exists and is not a directory; give a directory (new or an rsem \
+                 dataset)",
+                dir.display()
+            ))
+            .into());
+        }
+        // Before `.inuse` and `.lock` are created: a grid.yaml that is not a regular file
+        // is refused without touching the directory.
+        if fs::metadata(dir.join("grid.yaml")).is_ok_and(|m| !m.is_file()) {
+            read_grid_yaml(dir)?;
+        }
         fs::create_dir_all(dir)
             .with_context(|| format!("cannot create output directory {}", dir.display()))?;
         let inuse = open_inuse(dir, force)?;
@@ -501,25 +527,36 @@ impl Dataset {
             check_forcible(dir)?;
             ds.wipe()?;
         }
+        // Refusals: nothing is written into a directory that holds something else.
         let existing = match read_grid_yaml(dir) {
             Ok(Some((id, have))) if have == *grid => Some(id),
-            Ok(Some((_, have))) => bail!(
-                "{} holds a dataset of a different grid (`{}`, see {}); \
-                 use another --out, or --force to delete it and start afresh",
-                dir.display(),
-                have.name,
-                grid_path.display()
-            ),
-            Err(e) => bail!(
-                "{} holds a grid.yaml that does not parse ({e:#}); \
-                 use another --out, or --force to delete it and start afresh",
-                dir.display()
-            ),
-            Ok(None) if ds.has_parts()? => bail!(
-                "{} holds part files but no grid.yaml: not an rsem dataset of this grid; \
-                 use another --out, or --force to delete it",
-                dir.display()
-            ),
+            Ok(Some((_, have))) => {
+                return Err(Refused(format!(
+                    "{} holds a dataset of a different grid (`{}`, see {}); \
+                     use another --out, or --force to delete it and start afresh",
+                    dir.display(),
+                    have.name,
+                    grid_path.display()
+                ))
+                .into())
+            }
+            Err(e) if !grid_path.is_file() => return Err(e),
+            Err(e) => {
+                return Err(Refused(format!(
+                    "{} holds a grid.yaml that does not parse ({e:#}); \
+                     use another --out, or --force to delete it and start afresh",
+                    dir.display()
+                ))
+                .into())
+            }
+            Ok(None) if ds.has_parts()? => {
+                return Err(Refused(format!(
+                    "{} holds part files but no grid.yaml: not an rsem dataset of this grid; \
+                     use another --out, or --force to delete it",
+                    dir.display()
+                ))
+                .into())
+            }
             Ok(None) => None,
         };
         for t in TABLES.iter().chain(&["manifest", ".tmp"]) {
@@ -550,8 +587,40 @@ impl Dataset {
 
     /// Under the lock: move parts whose files fail verification (and their manifest
     /// entries) to `DIR/quarantine/`, so their runs are run again.
+    ///
+    /// So are manifest entries that do not parse (their runs are unknown: whichever no
+    /// other entry holds are run again) and entries committed to another dataset (a
+    /// `dataset_id` other than grid.yaml's: an edited or replaced grid.yaml), which would
+    /// otherwise count as committed while `rsem status` calls the dataset incomplete.
     fn quarantine_bad_parts(&self) -> Result<()> {
-        let (bad, _) = verify_parts(&self.dir, &self.manifest()?);
+        let (entries, corrupt) = scan_manifest(&self.dir)?;
+        let (mut bad, _) = verify_parts(&self.dir, &entries);
+        for e in &entries {
+            let foreign = self.id.is_some() && e.dataset_id.is_some() && e.dataset_id != self.id;
+            if foreign && !bad.iter().any(|b| b.part == e.part) {
+                bad.push(BadPart {
+                    part: e.part.clone(),
+                    run_ids: e.run_ids.clone(),
+                    problems: vec![format!(
+                        "committed to another dataset (dataset_id {}, {} has {})",
+                        e.dataset_id.as_deref().unwrap_or("none"),
+                        self.dir.join("grid.yaml").display(),
+                        self.id.as_deref().unwrap_or("none")
+                    )],
+                });
+            }
+        }
+        for c in corrupt {
+            bad.push(BadPart {
+                part: c.part,
+                run_ids: Vec::new(),
+                problems: vec![format!(
+                    "corrupt manifest entry {}: {}",
+                    c.path.display(),
+                    c.problem
+                )],
+            });
+        }
         if bad.is_empty() {
             return Ok(());
         }
@@ -573,9 +642,13 @@ impl Dataset {
                 }
             }
             eprintln!(
-                "[rsem] bad part {} ({} runs) moved to {}; its runs will be run again: {}",
+                "[rsem] bad part {} ({}) moved to {}; its runs will be run again: {}",
                 b.part,
-                b.run_ids.len(),
+                if b.run_ids.is_empty() {
+                    "runs unknown".to_string()
+                } else {
+                    format!("{} runs", b.run_ids.len())
+                },
                 q.display(),
                 b.problems.join("; ")
             );
@@ -702,21 +775,10 @@ impl Dataset {
     /// Delete part files no manifest entry names, and stale temporaries. Under the lock,
     /// nobody else is between "parts renamed" and "manifest renamed", so these are crashes.
     fn remove_orphans(&self) -> Result<()> {
-        let parts: std::collections::HashSet<String> =
-            self.manifest()?.into_iter().map(|e| e.part).collect();
-        for t in ALL_TABLES {
-            let d = self.dir.join(t);
-            if !d.is_dir() {
-                continue;
-            }
-            for e in fs::read_dir(d)? {
-                let p = e?.path();
-                let stem = p.file_stem().map(|s| s.to_string_lossy().to_string());
-                if stem.is_some_and(|s| !parts.contains(&s)) {
-                    fs::remove_file(&p)
-                        .with_context(|| format!("cannot remove orphan {}", p.display()))?;
-                }
-            }
+        let entries = self.manifest()?;
+        let parts = entries.iter().map(|e| e.part.as_str()).collect();
+        for p in orphan_parts(&self.dir, &parts)? {
+            fs::remove_file(&p).with_context(|| format!("cannot remove orphan {}", p.display()))?;
         }
         for e in fs::read_dir(self.dir.join(".tmp"))? {
             let _ = fs::remove_file(e?.path());
@@ -962,24 +1024,137 @@ fn footer_value(path: &Path, key: &str) -> Option<String> {
     kv.iter().find(|e| e.key == key)?.value.clone()
 }
 
-/// Read `DIR/manifest/*.json` without opening the dataset (for `rsem status`).
-pub fn read_manifest(dir: &Path) -> Result<Vec<ManifestEntry>> {
+/// Most bytes of a manifest entry that are read: an entry lists at most
+/// [`crate::sweep::MAX_COMMIT_RUNS`] run ids and four files (a few MB); a larger file is
+/// not one, and reading it whole could exhaust memory.
+const MAX_ENTRY_BYTES: u64 = 64 << 20;
+
+/// A file in `DIR/manifest/` that is not a manifest entry (garbage, truncated JSON, not
+/// UTF-8, too large, not a regular file).
+#[derive(Clone, Debug)]
+pub struct CorruptEntry {
+    /// The part its file name (`manifest/<part>.json`) names.
+    pub part: String,
+    pub path: PathBuf,
+    pub problem: String,
+}
+
+/// Read `DIR/manifest/*.json` without opening the dataset: the entries, and the files
+/// there that are not entries.
+pub fn scan_manifest(dir: &Path) -> Result<(Vec<ManifestEntry>, Vec<CorruptEntry>)> {
     let mdir = dir.join("manifest");
-    let mut out = Vec::new();
+    let (mut good, mut bad) = (Vec::new(), Vec::new());
     if !mdir.is_dir() {
-        return Ok(out);
+        return Ok((good, bad));
     }
-    let mut paths: Vec<PathBuf> = fs::read_dir(&mdir)?
+    let mut paths: Vec<PathBuf> = fs::read_dir(&mdir)
+        .with_context(|| format!("cannot list {}", mdir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "json"))
         .collect();
     paths.sort();
     for p in paths {
-        let text =
-            fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
-        let e: ManifestEntry = serde_json::from_str(&text)
-            .with_context(|| format!("corrupt manifest entry {}", p.display()))?;
-        out.push(e);
+        let corrupt = |problem: String| CorruptEntry {
+            part: p
+                .file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or_default(),
+            path: p.clone(),
+            problem,
+        };
+        // Not opened unless regular: a FIFO would block the reader.
+        let meta = fs::metadata(&p).with_context(|| format!("cannot read {}", p.display()))?;
+        if !meta.is_file() {
+            bad.push(corrupt("not a regular file".into()));
+            continue;
+        }
+        let mut bytes = Vec::new();
+        File::open(&p)
+            .and_then(|f| {
+                std::io::Read::read_to_end(
+                    &mut std::io::Read::take(f, MAX_ENTRY_BYTES + 1),
+                    &mut bytes,
+                )
+            })
+            .with_context(|| format!("cannot read {}", p.display()))?;
+        if bytes.len() as u64 > MAX_ENTRY_BYTES {
+            bad.push(corrupt(format!("larger than {MAX_ENTRY_BYTES} bytes")));
+            continue;
+        }
+        match serde_json::from_slice::<ManifestEntry>(&bytes) {
+            Ok(e) => good.push(e),
+            Err(e) => bad.push(corrupt(format!("not a manifest entry ({e})"))),
+        }
     }
-    Ok(out)
+    Ok((good, bad))
+}
+
+/// Read `DIR/manifest/*.json`; an entry that does not parse is an error that names it and
+/// the fix (a resume quarantines it and runs its runs again).
+pub fn read_manifest(dir: &Path) -> Result<Vec<ManifestEntry>> {
+    let (good, bad) = scan_manifest(dir)?;
+    if let Some(b) = bad.first() {
+        bail!(
+            "corrupt manifest entry {}: {}{}; `rsem run {} --out {}` moves it to {} and \
+             runs its runs again",
+            b.path.display(),
+            b.problem,
+            if bad.len() > 1 {
+                format!(" (and {} more corrupt entries)", bad.len() - 1)
+            } else {
+                String::new()
+            },
+            dir.join("grid.yaml").display(),
+            dir.display(),
+            dir.join("quarantine").display()
+        );
+    }
+    Ok(good)
+}
+
+/// Whether `stem` is the name rsem gives a part: `part-<run id, ≥ 8 digits>-<8 hex>`.
+fn is_part_name(stem: &str) -> bool {
+    let Some((first, nonce)) = stem.strip_prefix("part-").and_then(|r| r.rsplit_once('-')) else {
+        return false;
+    };
+    first.len() >= 8
+        && first.bytes().all(|b| b.is_ascii_digit())
+        && nonce.len() == 8
+        && nonce.bytes().all(|b| b.is_ascii_hexdigit())
+}
+
+/// Part files no manifest entry in `named` names, as a crash between the renames of a
+/// commit leaves them: regular files in the table directories named like rsem's parts.
+/// Nothing else there is rsem's to delete: a file of another name, a symbolic link, or
+/// the file a link there points to (a committed part moved and linked back).
+pub fn orphan_parts(dir: &Path, named: &std::collections::HashSet<&str>) -> Result<Vec<PathBuf>> {
+    let mut link_targets = std::collections::HashSet::new();
+    let mut found = Vec::new();
+    for t in ALL_TABLES {
+        let d = dir.join(t);
+        let Ok(rd) = fs::read_dir(&d) else { continue };
+        for e in rd {
+            let e = e.with_context(|| format!("cannot list {}", d.display()))?;
+            let p = e.path();
+            let ft = e
+                .file_type()
+                .with_context(|| format!("cannot stat {}", p.display()))?;
+            if ft.is_symlink() {
+                if let Ok(c) = fs::canonicalize(&p) {
+                    link_targets.insert(c);
+                }
+                continue;
+            }
+            let name = e.file_name().to_string_lossy().to_string();
+            let Some(stem) = name.strip_suffix(".parquet") else {
+                continue;
+            };
+            if ft.is_file() && is_part_name(stem) && !named.contains(stem) {
+                found.push(p);
+            }
+        }
+    }
+    found.retain(|p| fs::canonicalize(p).map_or(true, |c| !link_targets.contains(&c)));
+    found.sort();
+    Ok(found)
 }
