@@ -22,10 +22,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 
 use super::load::{self, AxisValue};
+use super::number::{fmt_ci, fmt_fixed, fmt_plain};
+use super::options::{ReportOptions, LEVEL};
 use super::plot::{self, AxisPanel, ParamSeries};
+use super::section::Section;
+use super::seed::indexed_seed;
 use super::stats::{self, Ci};
-use super::table::{fmt_ci, fmt_fixed, fmt_plain};
-use super::ReportOptions;
 use crate::config::RunConfig;
 use crate::env::EnvKind;
 use crate::risky_chain::Chain;
@@ -94,17 +96,7 @@ pub fn default_threshold(dir: &Path) -> Option<f64> {
 }
 
 fn mean_ci(xs: &[f64], opts: &ReportOptions, seed: u64) -> Ci {
-    stats::bootstrap_ci(xs, stats::mean, opts.bootstrap_reps, 0.95, seed)
-}
-
-/// Seed of a group's bootstrap stream: the report's base seed mixed with the group label
-/// and a statistic index (as every group of the report has its own stream).
-fn group_seed(base: u64, label: &str, stat: u64) -> u64 {
-    let mut h = base ^ 0x9e37_79b9_7f4a_7c15;
-    for b in label.bytes().chain(stat.to_le_bytes()) {
-        h = crate::rng::splitmix64(h ^ b as u64);
-    }
-    h
+    stats::bootstrap_ci(xs, stats::mean, opts.bootstrap_reps, LEVEL, seed)
 }
 
 fn key_label(key: &[(String, AxisValue)]) -> String {
@@ -112,6 +104,19 @@ fn key_label(key: &[(String, AxisValue)]) -> String {
         .map(|(n, v)| format!("{n}={v}"))
         .collect::<Vec<_>>()
         .join(", ")
+}
+
+/// The section as a plug-in of the report: its Markdown and its figures (`None` for a
+/// dataset that is not risky_chain).
+pub fn section(
+    ds: &load::Dataset,
+    opts: &ReportOptions,
+    out_dir: &Path,
+) -> Result<Option<Section>> {
+    Ok(learned_vs_exact(ds, opts, out_dir)?.map(|c| Section {
+        md: c.md,
+        figures: c.figures.into_iter().map(|f| f.0).collect(),
+    }))
 }
 
 /// The comparison for a risky_chain dataset (`None` for any other dataset). Writes
@@ -187,7 +192,7 @@ pub fn learned_vs_exact(
         }
         let named: Vec<(String, AxisValue)> = names.iter().cloned().zip(key).collect();
         let label = key_label(&named);
-        let s = |i| group_seed(opts.bootstrap_seed, &label, i);
+        let s = |i| indexed_seed(opts.bootstrap_seed, &label, i);
         out.push(ChainGroup {
             n_seeds: agree.len(),
             agreement: mean_ci(&agree, opts, s(0)),
@@ -357,7 +362,13 @@ fn markdown(
 }
 
 fn csv(groups: &[ChainGroup]) -> String {
-    let mut s = String::new();
+    let mut w = csv::WriterBuilder::new()
+        .flexible(true)
+        .from_writer(Vec::new());
+    let mut write = |rec: Vec<String>| {
+        w.write_record(rec)
+            .expect("writing into memory cannot fail")
+    };
     let names: Vec<&str> = groups[0].key.iter().map(|(n, _)| n.as_str()).collect();
     let n = groups[0].p_run.len();
     let mut head: Vec<String> = names.iter().map(|s| s.to_string()).collect();
@@ -392,7 +403,7 @@ fn csv(groups: &[ChainGroup]) -> String {
             format!("p_run_{i}_exact"),
         ]);
     }
-    let _ = writeln!(s, "{}", head.join(","));
+    write(head);
     let f = |v: f64| {
         if v.is_nan() {
             String::new()
@@ -419,9 +430,10 @@ fn csv(groups: &[ChainGroup]) -> String {
         for (c, &r) in g.p_run.iter().zip(&g.exact.run) {
             row.extend([f(c.point), f(c.lo), f(c.hi), (r as u8).to_string()]);
         }
-        let _ = writeln!(s, "{}", row.join(","));
+        write(row);
     }
-    s
+    let bytes = w.into_inner().expect("writing into memory cannot fail");
+    String::from_utf8(bytes).expect("the fields are UTF-8")
 }
 
 /// Series of one statistic vs β: one learned series per value of the other axes, and the

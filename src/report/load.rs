@@ -21,14 +21,13 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
 use arrow_array::cast::AsArray;
-use arrow_array::types::{
-    Float32Type, Float64Type, Int16Type, Int32Type, Int64Type, Int8Type, UInt16Type, UInt32Type,
-    UInt64Type, UInt8Type,
-};
+use arrow_array::types::{Float64Type, Int64Type, UInt64Type};
 use arrow_array::{Array, ArrayRef, RecordBatch};
 use arrow_schema::DataType;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ProjectionMask;
+
+use super::number::{fmt_plain, normalize_zero};
 
 /// Footer key holding the JSON list of axis names in grid order.
 pub const META_AXES: &str = "rsem.axes";
@@ -82,15 +81,6 @@ impl AxisValue {
             AxisValue::Bool(v) => serde_json::Value::Bool(*v),
             AxisValue::Str(s) => serde_json::Value::String(s.clone()),
         }
-    }
-}
-
-/// `-0.0` → `0.0` (so β = −0 prints and compares as 0).
-pub fn normalize_zero(v: f64) -> f64 {
-    if v == 0.0 {
-        0.0
-    } else {
-        v
     }
 }
 
@@ -171,7 +161,7 @@ impl ModelInfo {
     /// The pole half-length as labels print it, marked when tested under the authors'
     /// `length_only` convention (unmarked otherwise, so older reports are unchanged).
     pub fn length_label(&self) -> String {
-        let l = super::table::fmt_plain(self.length);
+        let l = fmt_plain(self.length);
         if self.length_only {
             format!("{l} length_only")
         } else {
@@ -236,6 +226,62 @@ pub struct Dataset {
     /// Part files ignored because `manifest/` has no entry for them
     /// (uncommitted or crashed writes).
     pub orphan_parts: usize,
+}
+
+/// How many runs the dataset has and how many entered the statistics.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RunCounts {
+    /// Runs in the dataset (used + diverged + missing).
+    pub n_runs: usize,
+    /// Runs with test data that entered the statistics.
+    pub n_used: usize,
+    /// Runs with status `diverged`.
+    pub n_diverged: usize,
+    /// Runs with status `ok` but no test returns.
+    pub n_missing: usize,
+}
+
+impl Dataset {
+    /// How many runs the dataset has, by what became of them.
+    pub fn counts(&self) -> RunCounts {
+        RunCounts {
+            n_used: self.runs.len(),
+            n_diverged: self.diverged.len(),
+            n_missing: self.missing.len(),
+            n_runs: self.runs.len() + self.diverged.len() + self.missing.len(),
+        }
+    }
+}
+
+impl Dataset {
+    /// The environment of the dataset, from `rsem.config` (`base.env` or `env`); `None`
+    /// (no such key) means cart-pole, the only environment before the key existed.
+    pub fn env_name(&self) -> Option<String> {
+        let c = self.config.as_ref()?;
+        c.get("base")
+            .and_then(|b| b.get("env"))
+            .or(c.get("env"))
+            .and_then(|v| v.as_str())
+            .map(str::to_string)
+    }
+
+    /// Whether the dataset's environment is cart-pole (reward +1 per step, so a return
+    /// is an episode length in steps).
+    pub fn is_cartpole(&self) -> bool {
+        self.env_name().is_none_or(|e| {
+            let e = e.to_ascii_lowercase().replace(['-', '_'], "");
+            e == "cartpole" || e.starts_with("cartpolev")
+        })
+    }
+
+    /// Unit of a return in axis labels: `steps` for cart-pole, none otherwise.
+    pub fn return_unit(&self) -> &'static str {
+        if self.is_cartpole() {
+            "steps"
+        } else {
+            ""
+        }
+    }
 }
 
 /// The `*.parquet` files of `dir`, sorted by name (empty if `dir` is absent).
@@ -391,69 +437,49 @@ fn no_nulls(a: &ArrayRef, name: &str, path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Column `name` cast to `to` with arrow's cast kernel (a widening: every value of the
+/// accepted source types has one in `to`, except negative integers for an unsigned
+/// target, which become null).
+fn widened(a: &ArrayRef, to: &DataType, name: &str, path: &Path) -> Result<ArrayRef> {
+    arrow_cast::cast(a, to)
+        .with_context(|| format!("{}: cannot read column `{name}` as {to}", path.display()))
+}
+
 /// An unsigned integer column as `u64` (any integer type; negative values
 /// are an error).
 fn u64_values(batch: &RecordBatch, name: &str, path: &Path) -> Result<Vec<u64>> {
     let a = column(batch, name, path)?;
     no_nulls(a, name, path)?;
-    macro_rules! unsigned {
-        ($t:ty) => {
-            if let Some(p) = a.as_primitive_opt::<$t>() {
-                return Ok(p.values().iter().map(|&v| v as u64).collect());
-            }
-        };
+    if !a.data_type().is_integer() {
+        bail!(
+            "{}: column `{name}` has type {}, expected an unsigned integer",
+            path.display(),
+            a.data_type()
+        );
     }
-    macro_rules! signed {
-        ($t:ty) => {
-            if let Some(p) = a.as_primitive_opt::<$t>() {
-                return p
-                    .values()
-                    .iter()
-                    .map(|&v| {
-                        u64::try_from(v)
-                            .map_err(|_| anyhow!("{}: negative value in `{name}`", path.display()))
-                    })
-                    .collect();
-            }
-        };
+    let w = widened(a, &DataType::UInt64, name, path)?;
+    if w.null_count() > 0 {
+        bail!("{}: negative value in `{name}`", path.display());
     }
-    unsigned!(UInt64Type);
-    unsigned!(UInt32Type);
-    unsigned!(UInt16Type);
-    unsigned!(UInt8Type);
-    signed!(Int64Type);
-    signed!(Int32Type);
-    signed!(Int16Type);
-    signed!(Int8Type);
-    bail!(
-        "{}: column `{name}` has type {}, expected an unsigned integer",
-        path.display(),
-        a.data_type()
-    )
+    Ok(w.as_primitive::<UInt64Type>().values().to_vec())
 }
 
 /// A real column as `f64` (nulls become NaN).
 fn f64_values(batch: &RecordBatch, name: &str, path: &Path) -> Result<Vec<f64>> {
     let a = column(batch, name, path)?;
-    let vals: Vec<f64> = if let Some(p) = a.as_primitive_opt::<Float64Type>() {
-        p.values().to_vec()
-    } else if let Some(p) = a.as_primitive_opt::<Float32Type>() {
-        p.values().iter().map(|&v| f64::from(v)).collect()
-    } else {
+    if !matches!(a.data_type(), DataType::Float64 | DataType::Float32) {
         bail!(
             "{}: column `{name}` has type {}, expected Float64",
             path.display(),
             a.data_type()
         )
-    };
-    if a.null_count() == 0 {
-        return Ok(vals);
     }
-    Ok(vals
-        .into_iter()
-        .enumerate()
-        .map(|(i, v)| if a.is_null(i) { f64::NAN } else { v })
-        .collect())
+    let w = widened(a, &DataType::Float64, name, path)?;
+    let p = w.as_primitive::<Float64Type>();
+    if p.null_count() == 0 {
+        return Ok(p.values().to_vec());
+    }
+    Ok(p.iter().map(|v| v.unwrap_or(f64::NAN)).collect())
 }
 
 /// The string at `row` of a Utf8-like column.
@@ -474,7 +500,6 @@ fn string_at(a: &dyn Array, row: usize) -> Option<String> {
     None
 }
 
-/// The axis value at `row` of column `name`.
 /// Whether row `row`'s `model_convention` is `length_only` (else `consistent`).
 fn model_convention(batch: &RecordBatch, row: usize, path: &Path) -> Result<bool> {
     let a = column(batch, "model_convention", path)?;
@@ -488,50 +513,92 @@ fn model_convention(batch: &RecordBatch, row: usize, path: &Path) -> Result<bool
     }
 }
 
-fn axis_value(batch: &RecordBatch, name: &str, row: usize, path: &Path) -> Result<AxisValue> {
-    let a = column(batch, name, path)?;
-    if a.is_null(row) {
-        bail!("{}: null value in axis column `{name}`", path.display());
-    }
-    macro_rules! prim {
-        ($t:ty, $variant:ident, $conv:ty) => {
-            if let Some(p) = a.as_primitive_opt::<$t>() {
-                return Ok(AxisValue::$variant(<$conv>::from(p.value(row))));
-            }
-        };
-    }
-    prim!(Float64Type, Float, f64);
-    prim!(Float32Type, Float, f64);
-    prim!(UInt64Type, UInt, u64);
-    prim!(UInt32Type, UInt, u64);
-    prim!(UInt16Type, UInt, u64);
-    prim!(UInt8Type, UInt, u64);
-    prim!(Int64Type, Int, i64);
-    prim!(Int32Type, Int, i64);
-    prim!(Int16Type, Int, i64);
-    prim!(Int8Type, Int, i64);
-    if let Some(b) = a.as_boolean_opt() {
-        return Ok(AxisValue::Bool(b.value(row)));
-    }
-    if let Some(s) = string_at(a.as_ref(), row) {
-        return Ok(AxisValue::Str(s));
-    }
-    bail!(
-        "{}: axis column `{name}` has unsupported type {}",
-        path.display(),
-        a.data_type()
-    )
+/// One axis column of a batch, widened to the type of its [`AxisValue`]s.
+enum AxisColumn {
+    Float(ArrayRef),
+    UInt(ArrayRef),
+    Int(ArrayRef),
+    /// Booleans and strings, read as they are.
+    Other(ArrayRef),
 }
 
-fn axis_values(
-    batch: &RecordBatch,
-    axes: &[String],
-    row: usize,
-    path: &Path,
-) -> Result<Vec<AxisValue>> {
-    axes.iter()
-        .map(|a| axis_value(batch, a, row, path))
-        .collect()
+impl AxisColumn {
+    fn of(batch: &RecordBatch, name: &str, path: &Path) -> Result<AxisColumn> {
+        let a = column(batch, name, path)?;
+        let t = a.data_type();
+        Ok(if matches!(t, DataType::Float64 | DataType::Float32) {
+            AxisColumn::Float(widened(a, &DataType::Float64, name, path)?)
+        } else if t.is_unsigned_integer() {
+            AxisColumn::UInt(widened(a, &DataType::UInt64, name, path)?)
+        } else if t.is_signed_integer() {
+            AxisColumn::Int(widened(a, &DataType::Int64, name, path)?)
+        } else {
+            AxisColumn::Other(a.clone())
+        })
+    }
+
+    /// The value at `row` of the axis column `name`.
+    fn value(&self, name: &str, row: usize, path: &Path) -> Result<AxisValue> {
+        let (AxisColumn::Float(a)
+        | AxisColumn::UInt(a)
+        | AxisColumn::Int(a)
+        | AxisColumn::Other(a)) = self;
+        if a.is_null(row) {
+            bail!("{}: null value in axis column `{name}`", path.display());
+        }
+        Ok(match self {
+            AxisColumn::Float(a) => AxisValue::Float(a.as_primitive::<Float64Type>().value(row)),
+            AxisColumn::UInt(a) => AxisValue::UInt(a.as_primitive::<UInt64Type>().value(row)),
+            AxisColumn::Int(a) => AxisValue::Int(a.as_primitive::<Int64Type>().value(row)),
+            AxisColumn::Other(a) => match (a.as_boolean_opt(), string_at(a.as_ref(), row)) {
+                (Some(b), _) => AxisValue::Bool(b.value(row)),
+                (None, Some(s)) => AxisValue::Str(s),
+                (None, None) => bail!(
+                    "{}: axis column `{name}` has unsupported type {}",
+                    path.display(),
+                    a.data_type()
+                ),
+            },
+        })
+    }
+}
+
+/// The axis columns of one batch, widened on first use (a batch whose rows all belong
+/// to runs seen before never needs them).
+struct AxisColumns<'a> {
+    batch: &'a RecordBatch,
+    axes: &'a [String],
+    path: &'a Path,
+    cols: Option<Vec<AxisColumn>>,
+}
+
+impl<'a> AxisColumns<'a> {
+    fn new(batch: &'a RecordBatch, axes: &'a [String], path: &'a Path) -> Self {
+        AxisColumns {
+            batch,
+            axes,
+            path,
+            cols: None,
+        }
+    }
+
+    /// The axis values of row `row`, in `axes` order.
+    fn values(&mut self, row: usize) -> Result<Vec<AxisValue>> {
+        if self.cols.is_none() {
+            let cols = self
+                .axes
+                .iter()
+                .map(|a| AxisColumn::of(self.batch, a, self.path))
+                .collect::<Result<_>>()?;
+            self.cols = Some(cols);
+        }
+        let cols = self.cols.as_ref().expect("set above");
+        self.axes
+            .iter()
+            .zip(cols)
+            .map(|(a, c)| c.value(a, row, self.path))
+            .collect()
+    }
 }
 
 /// A status column's values (`"ok"` / `"diverged"`).
@@ -631,6 +698,7 @@ fn read_runs_table(
         opened.read(&cols, |batch, path| {
             let ids = u64_values(batch, "run_id", path)?;
             let status = status_values(batch, path)?;
+            let mut axis_cols = AxisColumns::new(batch, axes, path);
             for (row, (&id, st)) in ids.iter().zip(&status).enumerate() {
                 let diverged = match st.as_str() {
                     "ok" => false,
@@ -641,7 +709,7 @@ fn read_runs_table(
                     ),
                 };
                 let ax = if all_axes {
-                    Some(axis_values(batch, axes, row, path)?)
+                    Some(axis_cols.values(row)?)
                 } else {
                     None
                 };
@@ -780,6 +848,7 @@ pub fn load(dir: &Path) -> Result<Dataset> {
             let model = u64_values(batch, "model", path)?;
             let ep = u64_values(batch, "test_episode", path)?;
             let ret = f64_values(batch, "return", path)?;
+            let mut axis_cols = AxisColumns::new(batch, &axes, path);
             let mut last: Option<((u64, u32), usize)> = None;
             for row in 0..batch.num_rows() {
                 let id = ids[row];
@@ -797,7 +866,7 @@ pub fn load(dir: &Path) -> Result<Dataset> {
                             Some(&i) => i,
                             None => {
                                 if let Entry::Vacant(e) = run_axes.entry(id) {
-                                    e.insert(axis_values(batch, &axes, row, path)?);
+                                    e.insert(axis_cols.values(row)?);
                                 }
                                 if let Entry::Vacant(e) = models.entry(m) {
                                     let p = |c: &str| -> Result<f64> {
@@ -864,6 +933,7 @@ pub fn load(dir: &Path) -> Result<Dataset> {
             let ids = u64_values(batch, "run_id", path)?;
             let ep = u64_values(batch, "episode", path)?;
             let ret = f64_values(batch, "return", path)?;
+            let mut axis_cols = AxisColumns::new(batch, &axes, path);
             let mut last: Option<u64> = None;
             let mut cur: Option<&mut Series> = None;
             for row in 0..batch.num_rows() {
@@ -871,7 +941,7 @@ pub fn load(dir: &Path) -> Result<Dataset> {
                 if diverged_ids.contains(&id) {
                     skipped_rows += 1;
                     if need_axes.remove(&id) {
-                        found_axes.insert(id, axis_values(batch, &axes, row, path)?);
+                        found_axes.insert(id, axis_cols.values(row)?);
                     }
                     continue;
                 }

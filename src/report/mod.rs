@@ -1,16 +1,25 @@
 //! Reporting: statistics on per-seed test returns and the figures built
 //! from them (`rsem report DIR`).
 //!
-//! * [`stats`] — pure order statistics (σ-quantile, moving quantile, CVaR,
-//!   IQM, …) and seed-level bootstrap confidence intervals.
-//! * [`plot`] — PNG + SVG figures (moving tail quantile, lower-tail ECDF,
-//!   training curves, statistic vs parameter) drawn with plotters and an
-//!   embedded DejaVu Sans font.
-//! * [`load`] — streaming loader of a dataset directory.
-//! * [`table`] — per-run statistics, across-seed aggregation, paired
-//!   comparisons with β = 0, and the printed / CSV / JSON tables.
-//! * [`render`] — the figures and `report.md`.
-//! * [`worst`] — how diverged runs are scored (each by its own worst return).
+//! A pipeline, each stage a module that imports only the stages below it:
+//!
+//! 1. **options** — [`options`]: what is asked (the options, their checks, the
+//!    confidence level [`options::LEVEL`]).
+//! 2. **load** — [`load`]: the streaming loader of a dataset directory; [`worst`]: how
+//!    diverged runs are scored (each by its own worst return).
+//! 3. **aggregate** — [`statistic`]: the statistic registry (one entry per
+//!    statistic); [`group`]: groups, per-run statistics, pairing keys; [`aggregate`]:
+//!    means over seeds with bootstrap intervals, pairings with β = 0, Holm.
+//! 4. **format** — [`summary`]: summary.csv (`csv` crate) and summary.json (serde);
+//!    [`markdown`]: the printed tables and report.md (which lists the figures, so it
+//!    imports [`render`]'s figure list).
+//! 5. **figures** — [`render`]: one function per figure kind, drawn with [`plot`]
+//!    (plotters with an embedded DejaVu Sans font).
+//! 6. **sections** — [`section`]: parts only some datasets get, as plug-ins; [`chain`]:
+//!    learned vs exact on risky_chain.
+//!
+//! Leaves every stage uses: [`stats`] (order statistics, seed-level bootstrap), [`seed`]
+//! (the bootstrap streams), [`number`] (how numbers print).
 //!
 //! # Input
 //!
@@ -128,140 +137,32 @@
 //!   `ref` = this row is a β = 0 reference group. `diff_vs_beta0` and
 //!   `p_improve` columns are present only when some group has β = 0.
 
+pub mod aggregate;
 pub mod chain;
+pub mod group;
 pub mod load;
+pub mod markdown;
+pub mod number;
+pub mod options;
 pub mod plot;
 pub mod render;
+pub mod section;
+pub mod seed;
+pub mod statistic;
 pub mod stats;
-pub mod table;
+pub mod summary;
 pub mod worst;
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use worst::worst_returns;
 
-pub use table::{GroupRow, Paired};
+pub use aggregate::{GroupRow, Paired};
+pub use options::{Diverged, ReportOptions, AUTO_AXIS_MIN, FIGURE_KINDS};
 
-/// Options of `rsem report`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ReportOptions {
-    /// Dataset directory.
-    pub dir: PathBuf,
-    /// Risk level σ of the tail quantile and CVaR (`--sigma`, in `[0, 1)`).
-    pub sigma: f64,
-    /// Moving-window length in test episodes (`--window`).
-    pub window: usize,
-    /// Return threshold of `count_below` / `frac_below` (`--threshold`).
-    pub threshold: f64,
-    /// Grouping axes (`--by`); empty = every axis except `seed`.
-    pub by: Vec<String>,
-    /// Bootstrap replicates per interval.
-    pub bootstrap_reps: usize,
-    /// Base seed of every bootstrap stream.
-    pub bootstrap_seed: u64,
-    /// Do not print the table to stdout (nor warnings to stderr).
-    pub quiet: bool,
-    /// Evaluation β values of the `ce_{b}` statistics (`--ce-beta`).
-    pub ce_betas: Vec<f64>,
-    /// How diverged runs enter the statistics (`--diverged`).
-    pub diverged: Diverged,
-    /// Worst possible return of one test episode (`--worst-return`); `None`
-    /// = each run's own, see [`worst_returns`].
-    pub worst_return: Option<f64>,
-    /// Numeric axis of the axis figure (`--x`); `None` = β when the dataset
-    /// has at least [`AUTO_AXIS_MIN`] β values.
-    pub x_axis: Option<String>,
-    /// Figure kinds not drawn (`--skip-figures`, names of [`FIGURE_KINDS`]): a large grid's
-    /// per-facet figures (one per test model × axis value) can be left out.
-    pub skip_figures: Vec<String>,
-}
-
-/// Figure kinds, as `--skip-figures` names them.
-pub const FIGURE_KINDS: &[&str] = &[
-    "quantile", "tail", "training", "vs-model", "axis", "heatmap",
-];
-
-impl ReportOptions {
-    /// Whether figure kind `k` is drawn.
-    pub fn draws(&self, k: &str) -> bool {
-        !self.skip_figures.iter().any(|s| s == k)
-    }
-}
-
-/// How diverged runs enter the statistics.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Diverged {
-    /// Scored as the worst possible outcome: return [`worst_returns`] on
-    /// every test episode, under every test model (the default), so paired
-    /// comparisons keep every seed and no survivorship bias arises.
-    Worst,
-    /// Left out of the statistics (only counted per group).
-    Drop,
-}
-
-impl Diverged {
-    pub fn name(self) -> &'static str {
-        match self {
-            Diverged::Worst => "worst",
-            Diverged::Drop => "drop",
-        }
-    }
-}
-
-/// Smallest number of β values for which the β axis figure is drawn
-/// without `--x`.
-pub const AUTO_AXIS_MIN: usize = 4;
-
-/// The environment of a dataset, from `rsem.config` (`base.env` or `env`);
-/// `None` (no such key) means cart-pole, the only environment before the key
-/// existed.
-fn env_name(ds: &load::Dataset) -> Option<String> {
-    let c = ds.config.as_ref()?;
-    c.get("base")
-        .and_then(|b| b.get("env"))
-        .or(c.get("env"))
-        .and_then(|v| v.as_str())
-        .map(str::to_string)
-}
-
-/// Whether the dataset's environment is cart-pole (reward +1 per step, so a
-/// return is an episode length in steps).
-pub fn is_cartpole(ds: &load::Dataset) -> bool {
-    env_name(ds).is_none_or(|e| {
-        let e = e.to_ascii_lowercase().replace(['-', '_'], "");
-        e == "cartpole" || e.starts_with("cartpolev")
-    })
-}
-
-/// Unit of a return in axis labels: `steps` for cart-pole, none otherwise.
-pub fn return_unit(ds: &load::Dataset) -> &'static str {
-    if is_cartpole(ds) {
-        "steps"
-    } else {
-        ""
-    }
-}
-
-impl Default for ReportOptions {
-    fn default() -> Self {
-        ReportOptions {
-            dir: PathBuf::from("."),
-            sigma: 0.05,
-            window: 20,
-            threshold: 150.0,
-            by: Vec::new(),
-            bootstrap_reps: 2000,
-            bootstrap_seed: 0,
-            quiet: false,
-            ce_betas: vec![-0.01, 0.01],
-            diverged: Diverged::Worst,
-            worst_return: None,
-            x_axis: None,
-            skip_figures: Vec::new(),
-        }
-    }
-}
+/// The sections only some datasets get, in the order they follow the common report.
+const SECTIONS: &[section::Plugin] = &[chain::section];
 
 /// What [`run_report`] produced.
 #[derive(Debug, Clone)]
@@ -293,126 +194,8 @@ pub struct ReportSummary {
     pub warnings: Vec<String>,
 }
 
-fn validate(opts: &ReportOptions) -> Result<()> {
-    if !(0.0..1.0).contains(&opts.sigma) {
-        bail!("--sigma must lie in [0, 1), got {}", opts.sigma);
-    }
-    if opts.window == 0 {
-        bail!("--window must be at least 1");
-    }
-    if !opts.threshold.is_finite() {
-        bail!("--threshold must be finite, got {}", opts.threshold);
-    }
-    if let Some(b) = opts.ce_betas.iter().find(|b| !b.is_finite()) {
-        bail!("--ce-beta values must be finite, got {b}");
-    }
-    let mut seen = opts.ce_betas.clone();
-    seen.sort_by(f64::total_cmp);
-    if seen.windows(2).any(|w| w[0] == w[1]) {
-        bail!("--ce-beta lists a value twice");
-    }
-    if let Some(w) = opts.worst_return.filter(|w| !w.is_finite()) {
-        bail!("--worst-return must be finite, got {w}");
-    }
-    Ok(())
-}
-
-/// The header lines of the printed table.
-fn header(
-    opts: &ReportOptions,
-    grouping: &table::Grouping,
-    s: &ReportSummary,
-    worst: Option<&worst::Worst>,
-) -> String {
-    let mut gr = if grouping.axes.is_empty() {
-        "none".to_string()
-    } else {
-        grouping.axes.join(",")
-    };
-    if grouping.by_model {
-        gr.push_str(",model");
-    }
-    format!(
-        "rsem report\nsigma={} window={} threshold={} bootstrap_reps={} bootstrap_seed={} \
-         level={} grouping={gr}\nruns: total={} used={} diverged={} missing={}\n{}",
-        table::fmt_plain(opts.sigma),
-        opts.window,
-        table::fmt_plain(opts.threshold),
-        opts.bootstrap_reps,
-        opts.bootstrap_seed,
-        table::LEVEL,
-        s.n_runs,
-        s.n_used,
-        s.n_diverged,
-        s.n_missing,
-        diverged_line(opts, worst)
-    )
-}
-
-/// The header line saying how diverged runs are scored.
-fn diverged_line(opts: &ReportOptions, worst: Option<&worst::Worst>) -> String {
-    let ce: Vec<String> = opts.ce_betas.iter().map(|b| table::fmt_plain(*b)).collect();
-    let d = match (opts.diverged, worst) {
-        (Diverged::Worst, Some(w)) => {
-            format!("worst (return {} per test episode)", w.describe())
-        }
-        (Diverged::Worst, None) => "worst (no diverged runs)".to_string(),
-        (Diverged::Drop, _) => "drop (left out, counted per group)".to_string(),
-    };
-    format!("diverged={d} ce_beta={}\n", ce.join(","))
-}
-
-/// Run `rsem report`: load `opts.dir`, compute the statistics, write
-/// `DIR/report/{report.md, summary.csv, summary.json, fig-*.png, fig-*.svg}`
-/// and print the table (unless `opts.quiet`).
-/// "dataset incomplete: …" when `DIR/grid.yaml` and `DIR/manifest/` say runs are missing
-/// (the report still covers the committed ones).
-fn incomplete_warning(dir: &Path) -> Option<String> {
-    if !dir.join("manifest").is_dir() {
-        return None;
-    }
-    let (_, grid) = crate::store::read_grid_yaml(dir).ok()??;
-    let entries = crate::store::read_manifest(dir).ok()?;
-    let c = crate::store::Completeness::of(&grid, &entries);
-    if c.missing.is_empty() {
-        return None;
-    }
-    let mut by = String::new();
-    for &n in &c.shard_ns {
-        let parts: Vec<String> = c
-            .missing_by_shard(n)
-            .iter()
-            .map(|(i, k)| format!("{i}/{n}: {k}"))
-            .collect();
-        by.push_str(&format!(
-            "; missing by shard (of {n}): {}",
-            parts.join(", ")
-        ));
-    }
-    Some(format!(
-        "dataset incomplete: {} of {} runs not committed yet{by}; this report covers the \
-         committed runs only (`rsem status {}` says how to complete it)",
-        c.missing.len(),
-        c.total,
-        dir.display()
-    ))
-}
-
-pub fn run_report(opts: &ReportOptions) -> Result<ReportSummary> {
-    validate(opts)?;
-    worst::check_one_environment(&opts.dir)?;
-    let ds = load::load(&opts.dir)?;
-    let grouping = table::grouping(&ds, &opts.by, opts.x_axis.as_deref())?;
-    let worst = match opts.diverged {
-        Diverged::Worst if !ds.diverged.is_empty() => Some(worst_returns(&ds, opts.worst_return)?),
-        Diverged::Worst => worst_returns(&ds, opts.worst_return).ok(),
-        Diverged::Drop => None,
-    };
-    let worst = worst.as_ref();
-    let stats_list = table::stat_list(opts);
-    let groups = table::build_groups(&ds, &grouping, opts, &stats_list, worst);
-    let rows = table::aggregate(&groups, &grouping, opts, stats_list.len());
-
+/// The warnings of a report: what the dataset lacks or what was left out.
+fn warnings(ds: &load::Dataset, opts: &ReportOptions, rows: &[GroupRow]) -> Vec<String> {
     let mut warnings = Vec::new();
     if !ds.has_runs_table {
         warnings.push(format!(
@@ -470,69 +253,139 @@ pub fn run_report(opts: &ReportOptions) -> Result<ReportSummary> {
             opts.window
         ));
     }
+    warnings
+}
 
+/// "dataset incomplete: …" when `DIR/grid.yaml` and `DIR/manifest/` say runs are missing
+/// (the report still covers the committed ones).
+fn incomplete_warning(dir: &Path) -> Option<String> {
+    if !dir.join("manifest").is_dir() {
+        return None;
+    }
+    let (_, grid) = crate::store::read_grid_yaml(dir).ok()??;
+    let entries = crate::store::read_manifest(dir).ok()?;
+    let c = crate::store::Completeness::of(&grid, &entries);
+    if c.missing.is_empty() {
+        return None;
+    }
+    let mut by = String::new();
+    for &n in &c.shard_ns {
+        let parts: Vec<String> = c
+            .missing_by_shard(n)
+            .iter()
+            .map(|(i, k)| format!("{i}/{n}: {k}"))
+            .collect();
+        by.push_str(&format!(
+            "; missing by shard (of {n}): {}",
+            parts.join(", ")
+        ));
+    }
+    Some(format!(
+        "dataset incomplete: {} of {} runs not committed yet{by}; this report covers the \
+         committed runs only (`rsem status {}` says how to complete it)",
+        c.missing.len(),
+        c.total,
+        dir.display()
+    ))
+}
+
+/// Run `rsem report`: load `opts.dir`, compute the statistics, write
+/// `DIR/report/{report.md, summary.csv, summary.json, fig-*.png, fig-*.svg}`
+/// and print the table (unless `opts.quiet`).
+pub fn run_report(opts: &ReportOptions) -> Result<ReportSummary> {
+    // Options.
+    opts.validate()?;
+    worst::check_one_environment(&opts.dir)?;
+
+    // Load.
+    let ds = load::load(&opts.dir)?;
+
+    // Aggregate: groups, every registered statistic per run, means and pairings.
+    let grouping = group::grouping(&ds, &opts.by, opts.x_axis.as_deref())?;
+    let worst = match opts.diverged {
+        Diverged::Worst if !ds.diverged.is_empty() => Some(worst_returns(&ds, opts.worst_return)?),
+        Diverged::Worst => worst_returns(&ds, opts.worst_return).ok(),
+        Diverged::Drop => None,
+    };
+    let worst = worst.as_ref();
+    let stats_list = statistic::registry(opts);
+    let groups = group::build_groups(&ds, &grouping, opts, &stats_list, worst);
+    let rows = aggregate::aggregate(&groups, &grouping, opts, stats_list.len());
+    let counts = ds.counts();
+    let warnings = warnings(&ds, opts, &rows);
+
+    // Format: the printed tables, summary.csv, summary.json.
     let out_dir = opts.dir.join("report");
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create {}", out_dir.display()))?;
-
-    let mut summary = ReportSummary {
-        report_md: out_dir.join("report.md"),
-        summary_csv: out_dir.join("summary.csv"),
-        summary_json: out_dir.join("summary.json"),
-        out_dir,
-        figures: Vec::new(),
-        table: String::new(),
-        rows,
-        grouping: grouping.axes.clone(),
-        by_model: grouping.by_model,
-        n_used: ds.runs.len(),
-        n_diverged: ds.diverged.len(),
-        n_missing: ds.missing.len(),
-        n_runs: ds.runs.len() + ds.diverged.len() + ds.missing.len(),
-        warnings,
-    };
-    let tables = table::render_tables(&summary.rows, &grouping, opts, &stats_list);
-    summary.table = format!("{}\n{}", header(opts, &grouping, &summary, worst), tables);
-
     let write = |path: &PathBuf, text: &str| -> Result<()> {
         std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
     };
-    write(
-        &summary.summary_csv,
-        &table::summary_csv(&summary.rows, &grouping, &stats_list),
-    )?;
-    let settings = render::settings_json(opts, &ds, &grouping, &summary, worst);
-    let json_rows = table::summary_json_rows(&summary.rows, &grouping, &stats_list);
-    let json = format!(
-        "{{\n\"settings\": {},\n\"rows\": [\n{}\n]\n}}\n",
-        settings,
-        json_rows.join(",\n")
+    let tables = markdown::render_tables(&rows, &grouping, opts, &stats_list);
+    let mut table = format!(
+        "{}\n{}",
+        markdown::header(opts, &grouping, counts, worst),
+        tables
     );
-    write(&summary.summary_json, &json)?;
-
-    let figs = render::figures(
-        &ds,
-        &grouping,
-        &groups,
-        &summary.rows,
-        opts,
-        &stats_list,
-        worst,
-        &summary.out_dir,
+    let summary_csv = out_dir.join("summary.csv");
+    write(
+        &summary_csv,
+        &summary::summary_csv(&rows, &grouping, &stats_list),
     )?;
-    summary.figures = figs.iter().map(|f| f.png.clone()).collect();
-    let mut md = render::report_md(opts, &ds, &grouping, &summary, &tables, &figs, worst);
-    if let Some(c) = chain::learned_vs_exact(&ds, opts, &summary.out_dir)? {
-        md.push('\n');
-        md.push_str(&c.md);
-        summary.table.push('\n');
-        summary.table.push_str(&c.md);
-        summary
-            .figures
-            .extend(c.figures.iter().map(|f| f.0.clone()));
-    }
-    write(&summary.report_md, &md)?;
+    let settings = summary::Settings::new(opts, &ds, &grouping, counts, worst);
+    let summary_json = out_dir.join("summary.json");
+    write(
+        &summary_json,
+        &summary::summary_json(&settings, &rows, &grouping, &stats_list),
+    )?;
 
+    // Figures, then report.md, which lists them.
+    let figs = render::figures(
+        &render::FigureInput {
+            ds: &ds,
+            g: &grouping,
+            groups: &groups,
+            rows: &rows,
+            opts,
+            stats_list: &stats_list,
+            worst,
+        },
+        &out_dir,
+    )?;
+    let mut figures: Vec<PathBuf> = figs.iter().map(|f| f.png.clone()).collect();
+    let mut md = markdown::report_md(
+        opts, &ds, &grouping, counts, &warnings, &tables, &figs, worst,
+    );
+
+    // Sections of the datasets they apply to.
+    for plugin in SECTIONS {
+        if let Some(s) = plugin(&ds, opts, &out_dir)? {
+            md.push('\n');
+            md.push_str(&s.md);
+            table.push('\n');
+            table.push_str(&s.md);
+            figures.extend(s.figures);
+        }
+    }
+    let report_md = out_dir.join("report.md");
+    write(&report_md, &md)?;
+
+    let summary = ReportSummary {
+        report_md,
+        summary_csv,
+        summary_json,
+        out_dir,
+        figures,
+        table,
+        rows,
+        grouping: grouping.axes,
+        by_model: grouping.by_model,
+        n_used: counts.n_used,
+        n_diverged: counts.n_diverged,
+        n_missing: counts.n_missing,
+        n_runs: counts.n_runs,
+        warnings,
+    };
     if !opts.quiet {
         // A closed stdout (`| head`) is not an error of the report, which is on disk.
         let _ = std::io::Write::write_all(&mut std::io::stdout(), summary.table.as_bytes());

@@ -1,4 +1,4 @@
-//! Figures and `report.md`.
+//! The figures of the report, one function per kind, and how their files are named.
 //!
 //! Figures (each as PNG and SVG, drawn with [`super::plot`]):
 //!
@@ -34,14 +34,18 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
-use rand_core::Rng;
 use rayon::prelude::*;
 
+use super::aggregate::{GroupRow, Paired};
+use super::group::{Group, Grouping};
 use super::load::{AxisValue, Dataset, ModelInfo, MODEL_PARAMS};
+use super::number::fmt_plain;
+use super::options::{ReportOptions, AUTO_AXIS_MIN, LEVEL};
 use super::plot::{self, Band, ParamSeries};
-use super::stats;
-use super::table::{self, derive_seed, Group, GroupRow, Grouping, Stat, LEVEL};
-use super::{Diverged, ReportOptions, ReportSummary};
+use super::seed::derive_seed;
+use super::statistic::{stat_index, Stat, QUANTILE};
+use super::stats::{self, uniform_index};
+use super::worst::Worst;
 
 /// Moving-average length (episodes) used to smooth training curves.
 pub const TRAIN_SMOOTH: usize = 20;
@@ -143,11 +147,6 @@ fn series_of(g: &Grouping, axes: &[AxisValue], label: &str) -> (AxisValue, Strin
         Some(p) => (axes[p].clone(), beta_label(&axes[p])),
         None => (AxisValue::Str(label.to_string()), label.to_string()),
     }
-}
-
-/// Uniform index in `0..n` (multiply-shift, as in [`stats`]).
-fn uniform_index(rng: &mut impl Rng, n: usize) -> usize {
-    ((u128::from(rng.next_u64()) * n as u128) >> 64) as usize
 }
 
 /// Pointwise median across curves with a percentile-bootstrap CI of the
@@ -303,7 +302,7 @@ fn training_band(
 
 /// The physics parameter that varies across models: `(column, label)` and
 /// the value getter; `None` → use the model index.
-fn varying_param(models: &[ModelInfo]) -> Option<usize> {
+pub fn varying_param(models: &[ModelInfo]) -> Option<usize> {
     let varying: Vec<usize> = (0..4)
         .filter(|&p| {
             let first = models[0].params()[p];
@@ -316,7 +315,7 @@ fn varying_param(models: &[ModelInfo]) -> Option<usize> {
     }
 }
 
-fn param_label(p: Option<usize>) -> String {
+pub fn param_label(p: Option<usize>) -> String {
     match p {
         Some(0) => "pole half-length (model_length)".into(),
         Some(i) => format!("model_{}", MODEL_PARAMS[i]),
@@ -333,51 +332,31 @@ fn titled(base: &str, facet: &str) -> String {
     }
 }
 
-/// Draw all figures into `out_dir`.
-#[allow(clippy::too_many_arguments)]
-pub fn figures(
-    ds: &Dataset,
-    g: &Grouping,
-    groups: &[Group],
-    rows: &[GroupRow],
-    opts: &ReportOptions,
-    stats_list: &[Stat],
-    worst: Option<&super::worst::Worst>,
-    out_dir: &Path,
-) -> Result<Vec<FigureFile>> {
-    plot::ensure_font()?;
-    let mut out = Vec::new();
-    // The stem may contain dots (e.g. `_alpha-0.01`): append the extension
-    // to the stem text, as plot.rs does, instead of `with_extension`.
-    let mut push = |kind: &'static str, facet: &Facet, models: &[ModelInfo]| -> (PathBuf, String) {
-        let name = format!("{kind}{}", facet.suffix());
-        let desc = facet.describe(models);
-        out.push(FigureFile {
-            kind,
-            facet: desc.clone(),
-            png: out_dir.join(format!("{name}.png")),
-            svg: out_dir.join(format!("{name}.svg")),
-        });
-        (out_dir.join(name), facet.short(models))
-    };
+/// What every figure is drawn from.
+pub struct FigureInput<'a> {
+    pub ds: &'a Dataset,
+    pub g: &'a Grouping,
+    pub groups: &'a [Group],
+    pub rows: &'a [GroupRow],
+    pub opts: &'a ReportOptions,
+    pub stats_list: &'a [Stat],
+    pub worst: Option<&'a Worst>,
+}
 
-    // Facets for per-model figures (1, 2) and model-free ones (3, 4).
-    let mut by_facet: BTreeMap<Facet, Vec<&Group>> = BTreeMap::new();
-    let mut by_facet_nomodel: BTreeMap<Facet, BTreeMap<Vec<AxisValue>, Vec<&Group>>> =
-        BTreeMap::new();
-    for grp in groups {
-        by_facet
-            .entry(facet_of(g, &grp.key.axes, grp.key.model))
-            .or_default()
-            .push(grp);
-        by_facet_nomodel
-            .entry(facet_of(g, &grp.key.axes, None))
-            .or_default()
-            .entry(grp.key.axes.clone())
-            .or_default()
-            .push(grp);
+impl FigureInput<'_> {
+    /// ` (steps)` after a return's axis label, or nothing for a unitless return.
+    fn unit(&self) -> String {
+        let unit = self.ds.return_unit();
+        if unit.is_empty() {
+            String::new()
+        } else {
+            format!(" ({unit})")
+        }
     }
-    let sorted_series = |gs: &[&Group]| -> Vec<usize> {
+
+    /// Indices of `gs` in series order (ascending β, else by label).
+    fn sorted_series(&self, gs: &[&Group]) -> Vec<usize> {
+        let g = self.g;
         let mut idx: Vec<usize> = (0..gs.len()).collect();
         idx.sort_by(|&a, &b| {
             series_of(g, &gs[a].key.axes, &gs[a].label)
@@ -385,20 +364,99 @@ pub fn figures(
                 .cmp(&series_of(g, &gs[b].key.axes, &gs[b].label).0)
         });
         idx
-    };
-    let s = opts.sigma;
-    let unit = super::return_unit(ds);
-    let u = if unit.is_empty() {
-        String::new()
-    } else {
-        format!(" ({unit})")
-    };
+    }
+}
 
-    // 1. Moving quantile.
-    for (facet, gs) in by_facet.iter().filter(|_| opts.draws("quantile")) {
+/// The figures written so far, and where each goes.
+struct Written<'a> {
+    out_dir: &'a Path,
+    files: Vec<FigureFile>,
+}
+
+impl Written<'_> {
+    /// Record a figure of `kind` for `facet`: its file stem (without extension) and its
+    /// short facet description for the title.
+    fn push(
+        &mut self,
+        kind: &'static str,
+        facet: &Facet,
+        models: &[ModelInfo],
+    ) -> (PathBuf, String) {
+        let out_dir = self.out_dir;
+        // The stem may contain dots (e.g. `_alpha-0.01`): append the extension
+        // to the stem text, as plot.rs does, instead of `with_extension`.
+        let name = format!("{kind}{}", facet.suffix());
+        let desc = facet.describe(models);
+        self.files.push(FigureFile {
+            kind,
+            facet: desc.clone(),
+            png: out_dir.join(format!("{name}.png")),
+            svg: out_dir.join(format!("{name}.svg")),
+        });
+        (out_dir.join(name), facet.short(models))
+    }
+}
+
+/// Groups by facet of the per-model figures (moving quantile, tail).
+type PerModel<'a> = BTreeMap<Facet, Vec<&'a Group>>;
+/// Groups by model-free facet and then by key (training curves: a run's curve is the
+/// same under every test model).
+type ModelFree<'a> = BTreeMap<Facet, BTreeMap<Vec<AxisValue>, Vec<&'a Group>>>;
+
+/// Draw all figures into `out_dir`, in kind order (those `--skip-figures` leaves out
+/// and those the dataset has no data for are skipped).
+pub fn figures(input: &FigureInput, out_dir: &Path) -> Result<Vec<FigureFile>> {
+    plot::ensure_font()?;
+    let (ds, g, opts) = (input.ds, input.g, input.opts);
+    let mut out = Written {
+        out_dir,
+        files: Vec::new(),
+    };
+    let mut per_model: PerModel = BTreeMap::new();
+    let mut model_free: ModelFree = BTreeMap::new();
+    for grp in input.groups {
+        per_model
+            .entry(facet_of(g, &grp.key.axes, grp.key.model))
+            .or_default()
+            .push(grp);
+        model_free
+            .entry(facet_of(g, &grp.key.axes, None))
+            .or_default()
+            .entry(grp.key.axes.clone())
+            .or_default()
+            .push(grp);
+    }
+    if opts.draws("quantile") {
+        fig_quantile(input, &per_model, &mut out)?;
+    }
+    if opts.draws("tail") {
+        fig_tail(input, &per_model, &mut out)?;
+    }
+    if ds.has_train_curves && opts.draws("training") {
+        fig_training(input, &model_free, &mut out)?;
+    }
+    if g.by_model && ds.models.len() > 1 && opts.draws("vs-model") {
+        fig_vs_model(input, &mut out)?;
+    }
+    if let Some(xpos) = axis_figure_axis(g, input.groups, opts).filter(|_| opts.draws("axis")) {
+        fig_axis(input, xpos, &mut out)?;
+    }
+    if let Some(hm) = heatmap_layout(g, input.rows, &ds.models).filter(|_| opts.draws("heatmap")) {
+        fig_heatmaps(input, &hm, &mut out)?;
+    }
+    Ok(out.files)
+}
+
+/// 1. The moving σ-quantile per facet: median over seeds with its bootstrap band, and
+///    the run with the smallest seed.
+fn fig_quantile(input: &FigureInput, facets: &PerModel, out: &mut Written) -> Result<()> {
+    let (ds, g, opts) = (input.ds, input.g, input.opts);
+    let s = opts.sigma;
+    let u = input.unit();
+    for (facet, gs) in facets {
         let mut bands = Vec::new();
         let mut one_seed = Vec::new();
-        for i in sorted_series(gs) {
+        for i in input.sorted_series(gs) {
             let grp = gs[i];
             let label = series_of(g, &grp.key.axes, &grp.label).1;
             let curves: Vec<&[f64]> = grp.members.iter().map(|m| m.moving.as_slice()).collect();
@@ -427,7 +485,7 @@ pub fn figures(
                 hi,
             });
         }
-        let (stem, desc) = push("fig-quantile", facet, &ds.models);
+        let (stem, desc) = out.push("fig-quantile", facet, &ds.models);
         plot::fig_moving_quantile(
             &stem,
             &bands,
@@ -442,11 +500,17 @@ pub fn figures(
             &format!("{s}-quantile of test return{u}"),
         )?;
     }
+    Ok(())
+}
 
-    // 2. Lower tail.
-    for (facet, gs) in by_facet.iter().filter(|_| opts.draws("tail")) {
+/// 2. The lower tail per facet: the ECDF of the returns pooled over seeds, below the
+///    pooled median.
+fn fig_tail(input: &FigureInput, facets: &PerModel, out: &mut Written) -> Result<()> {
+    let (ds, g) = (input.ds, input.g);
+    let u = input.unit();
+    for (facet, gs) in facets {
         let mut ecdfs = Vec::new();
-        for i in sorted_series(gs) {
+        for i in input.sorted_series(gs) {
             let grp = gs[i];
             let label = series_of(g, &grp.key.axes, &grp.label).1;
             let pooled: Vec<f64> = grp
@@ -458,7 +522,7 @@ pub fn figures(
                         .iter()
                         .map(|&v| f64::from(v))
                         .collect(),
-                    None => vec![worst.map_or(f64::NAN, |w| w.of(m.run_id)); m.n],
+                    None => vec![input.worst.map_or(f64::NAN, |w| w.of(m.run_id)); m.n],
                 })
                 .collect();
             let med = stats::median(&pooled);
@@ -468,7 +532,7 @@ pub fn figures(
                 .collect();
             ecdfs.push((label, pts));
         }
-        let (stem, desc) = push("fig-tail", facet, &ds.models);
+        let (stem, desc) = out.push("fig-tail", facet, &ds.models);
         plot::fig_lower_tail(
             &stem,
             &ecdfs,
@@ -480,256 +544,265 @@ pub fn figures(
             "P(R ≤ x) (fraction of test episodes)",
         )?;
     }
+    Ok(())
+}
 
-    // 3. Training curves.
-    if ds.has_train_curves && opts.draws("training") {
-        for (facet, keyed) in &by_facet_nomodel {
-            let mut entries: Vec<(AxisValue, String, &Vec<&Group>)> = keyed
-                .values()
-                .map(|gs| {
-                    let (k, l) = series_of(g, &gs[0].key.axes, &gs[0].label);
-                    (k, l, gs)
-                })
-                .collect();
-            entries.sort_by(|a, b| a.0.cmp(&b.0));
-            let mut bands = Vec::new();
-            for (_, label, gs) in entries {
-                let mut runs: Vec<usize> = gs
-                    .iter()
-                    .flat_map(|grp| grp.members.iter().filter_map(|m| m.run))
-                    .collect();
-                runs.sort_unstable();
-                runs.dedup();
-                let raw: Vec<&Vec<f32>> = runs
-                    .iter()
-                    .map(|&r| &ds.runs[r].train)
-                    .filter(|t| !t.is_empty())
-                    .collect();
-                let shortest = raw.iter().map(|t| t.len()).min().unwrap_or(0);
-                let w = TRAIN_SMOOTH.min(shortest).max(1);
-                let curves: Vec<Vec<f64>> = raw.iter().map(|t| trailing_mean(t, w)).collect();
-                let tag = format!("{} | fig-training", keyed_label(g, &gs[0].key.axes));
-                let seed = derive_seed(opts.bootstrap_seed, &tag);
-                let (x, mut c) = training_band(&curves, w, opts.bootstrap_reps, seed);
-                let hi = c.pop().unwrap();
-                let lo = c.pop().unwrap();
-                let median = c.pop().unwrap();
-                bands.push(Band {
-                    label,
-                    x,
-                    median,
-                    lo,
-                    hi,
-                });
-            }
-            let (stem, desc) = push("fig-training", facet, &ds.models);
-            plot::fig_training(
-                &stem,
-                &bands,
-                &titled(
-                    &format!("Training return (moving average of {TRAIN_SMOOTH} episodes)"),
-                    &desc,
-                ),
-                "training episode",
-                &format!("training return{u} (mean over seeds, 95% CI)"),
-            )?;
-        }
-    }
-
-    // 4. Tail quantile vs test model.
-    if g.by_model && ds.models.len() > 1 && opts.draws("vs-model") {
-        let param = varying_param(&ds.models);
-        // One line per series and convention (a length_only model shares its length).
-        let mut facets: BTreeMap<Facet, BTreeMap<(AxisValue, bool), ParamSeries>> = BTreeMap::new();
-        for r in rows {
-            let (Some(m), Some(info)) = (r.key.model, r.model) else {
-                continue;
-            };
-            let (k, mut label) = series_of(g, &r.key.axes, &r.label);
-            if info.length_only {
-                label.push_str(", length_only");
-            }
-            let x = match param {
-                Some(p) => info.params()[p],
-                None => f64::from(m),
-            };
-            let q = &r.stats[table::QUANTILE];
-            facets
-                .entry(facet_of(g, &r.key.axes, None))
-                .or_default()
-                .entry((k, info.length_only))
-                .or_insert_with(|| (label, Vec::new()))
-                .1
-                .push((x, q.point, q.lo, q.hi));
-        }
-        for (facet, series) in facets {
-            let series: Vec<ParamSeries> = series.into_values().collect();
-            let (stem, desc) = push("fig-vs-model", &facet, &ds.models);
-            plot::fig_vs_param(
-                &stem,
-                &series,
-                &param_label(param),
-                &format!("{s}-quantile of test return{u}"),
-                &titled(
-                    &format!("Tail {s}-quantile vs test model (mean over seeds, 95% CI)"),
-                    &desc,
-                ),
-            )?;
-        }
-    }
-
-    // 5. Tail statistics vs a numeric axis.
-    if let Some(xpos) = axis_figure_axis(g, groups, opts).filter(|_| opts.draws("axis")) {
-        let xname = g.axes[xpos].clone();
-        let ce_idx = opts
-            .ce_betas
-            .first()
-            .and_then(|b| table::stat_index(stats_list, &format!("ce_{}", table::fmt_plain(*b))))
-            .or_else(|| table::stat_index(stats_list, "ce"));
-        let ce_title = match opts.ce_betas.first() {
-            Some(b) => format!("certainty equivalent at β = {}", table::fmt_plain(*b)),
-            None => "certainty equivalent at the agent's β".to_string(),
-        };
-        let panels_def: Vec<(usize, String, String)> = [
-            (
-                Some(table::QUANTILE),
-                format!("{s}-quantile of test return"),
-                format!("{s}-quantile{u}"),
-            ),
-            (
-                table::stat_index(stats_list, "cvar"),
-                format!("CVaR_{s} (mean of worst {s}·n returns)"),
-                format!("CVaR{u}"),
-            ),
-            (
-                table::stat_index(stats_list, "count_below"),
-                format!(
-                    "test episodes with return < {}",
-                    table::fmt_plain(opts.threshold)
-                ),
-                "episodes (count)".to_string(),
-            ),
-            (ce_idx, ce_title, format!("CE{u}")),
-        ]
-        .into_iter()
-        .filter_map(|(i, t, y)| i.map(|i| (i, t, y)))
-        .collect();
-        let mut facets: BTreeMap<Option<u32>, Vec<&GroupRow>> = BTreeMap::new();
-        for r in rows {
-            facets.entry(r.key.model).or_default().push(r);
-        }
-        let xs: Vec<f64> = rows
-            .iter()
-            .filter_map(|r| r.key.axes[xpos].as_f64())
+/// 3. Training curves per model-free facet: smoothed per run, mean over seeds with its
+///    bootstrap band.
+fn fig_training(input: &FigureInput, facets: &ModelFree, out: &mut Written) -> Result<()> {
+    let (ds, g, opts) = (input.ds, input.g, input.opts);
+    let u = input.unit();
+    for (facet, keyed) in facets {
+        let mut entries: Vec<(AxisValue, String, &Vec<&Group>)> = keyed
+            .values()
+            .map(|gs| {
+                let (k, l) = series_of(g, &gs[0].key.axes, &gs[0].label);
+                (k, l, gs)
+            })
             .collect();
-        let symlog = plot::symlog_threshold(&xs);
-        for (model, rs) in facets {
-            let mut panels = Vec::new();
-            for (si, ptitle, ylabel) in &panels_def {
-                let mut series: BTreeMap<Vec<AxisValue>, ParamSeries> = BTreeMap::new();
-                for r in &rs {
-                    let other: Vec<AxisValue> = r
-                        .key
-                        .axes
-                        .iter()
-                        .enumerate()
-                        .filter(|(i, _)| *i != xpos)
-                        .map(|(_, v)| v.clone())
-                        .collect();
-                    let label = line_label(g, xpos, &other);
-                    let ci = &r.stats[*si];
-                    series
-                        .entry(other)
-                        .or_insert_with(|| (label, Vec::new()))
-                        .1
-                        .push((
-                            r.key.axes[xpos].as_f64().unwrap_or(f64::NAN),
-                            ci.point,
-                            ci.lo,
-                            ci.hi,
-                        ));
-                }
-                panels.push((
-                    ptitle.clone(),
-                    ylabel.clone(),
-                    series.into_values().collect::<Vec<_>>(),
-                ));
+        entries.sort_by(|a, b| a.0.cmp(&b.0));
+        let mut bands = Vec::new();
+        for (_, label, gs) in entries {
+            let mut runs: Vec<usize> = gs
+                .iter()
+                .flat_map(|grp| grp.members.iter().filter_map(|m| m.run))
+                .collect();
+            runs.sort_unstable();
+            runs.dedup();
+            let raw: Vec<&Vec<f32>> = runs
+                .iter()
+                .map(|&r| &ds.runs[r].train)
+                .filter(|t| !t.is_empty())
+                .collect();
+            let shortest = raw.iter().map(|t| t.len()).min().unwrap_or(0);
+            let w = TRAIN_SMOOTH.min(shortest).max(1);
+            let curves: Vec<Vec<f64>> = raw.iter().map(|t| trailing_mean(t, w)).collect();
+            let tag = format!("{} | fig-training", keyed_label(g, &gs[0].key.axes));
+            let seed = derive_seed(opts.bootstrap_seed, &tag);
+            let (x, mut c) = training_band(&curves, w, opts.bootstrap_reps, seed);
+            let hi = c.pop().unwrap();
+            let lo = c.pop().unwrap();
+            let median = c.pop().unwrap();
+            bands.push(Band {
+                label,
+                x,
+                median,
+                lo,
+                hi,
+            });
+        }
+        let (stem, desc) = out.push("fig-training", facet, &ds.models);
+        plot::fig_training(
+            &stem,
+            &bands,
+            &titled(
+                &format!("Training return (moving average of {TRAIN_SMOOTH} episodes)"),
+                &desc,
+            ),
+            "training episode",
+            &format!("training return{u} (mean over seeds, 95% CI)"),
+        )?;
+    }
+    Ok(())
+}
+
+/// 4. The tail quantile against the test model, one line per series and convention.
+fn fig_vs_model(input: &FigureInput, out: &mut Written) -> Result<()> {
+    let (ds, g) = (input.ds, input.g);
+    let s = input.opts.sigma;
+    let u = input.unit();
+    let param = varying_param(&ds.models);
+    // One line per series and convention (a length_only model shares its length).
+    let mut facets: BTreeMap<Facet, BTreeMap<(AxisValue, bool), ParamSeries>> = BTreeMap::new();
+    for r in input.rows {
+        let (Some(m), Some(info)) = (r.key.model, r.model) else {
+            continue;
+        };
+        let (k, mut label) = series_of(g, &r.key.axes, &r.label);
+        if info.length_only {
+            label.push_str(", length_only");
+        }
+        let x = match param {
+            Some(p) => info.params()[p],
+            None => f64::from(m),
+        };
+        let q = &r.stats[QUANTILE];
+        facets
+            .entry(facet_of(g, &r.key.axes, None))
+            .or_default()
+            .entry((k, info.length_only))
+            .or_insert_with(|| (label, Vec::new()))
+            .1
+            .push((x, q.point, q.lo, q.hi));
+    }
+    for (facet, series) in facets {
+        let series: Vec<ParamSeries> = series.into_values().collect();
+        let (stem, desc) = out.push("fig-vs-model", &facet, &ds.models);
+        plot::fig_vs_param(
+            &stem,
+            &series,
+            &param_label(param),
+            &format!("{s}-quantile of test return{u}"),
+            &titled(
+                &format!("Tail {s}-quantile vs test model (mean over seeds, 95% CI)"),
+                &desc,
+            ),
+        )?;
+    }
+    Ok(())
+}
+
+/// 5. Tail statistics (σ-quantile, CVaR, count below the threshold, CE) against the
+///    numeric grouping axis at `xpos`, one panel each, one figure per test model.
+fn fig_axis(input: &FigureInput, xpos: usize, out: &mut Written) -> Result<()> {
+    let (ds, g, opts, stats_list) = (input.ds, input.g, input.opts, input.stats_list);
+    let s = opts.sigma;
+    let u = input.unit();
+    let xname = g.axes[xpos].clone();
+    let ce_idx = opts
+        .ce_betas
+        .first()
+        .and_then(|b| stat_index(stats_list, &format!("ce_{}", fmt_plain(*b))))
+        .or_else(|| stat_index(stats_list, "ce"));
+    let ce_title = match opts.ce_betas.first() {
+        Some(b) => format!("certainty equivalent at β = {}", fmt_plain(*b)),
+        None => "certainty equivalent at the agent's β".to_string(),
+    };
+    let panels_def: Vec<(usize, String, String)> = [
+        (
+            Some(QUANTILE),
+            format!("{s}-quantile of test return"),
+            format!("{s}-quantile{u}"),
+        ),
+        (
+            stat_index(stats_list, "cvar"),
+            format!("CVaR_{s} (mean of worst {s}·n returns)"),
+            format!("CVaR{u}"),
+        ),
+        (
+            stat_index(stats_list, "count_below"),
+            format!("test episodes with return < {}", fmt_plain(opts.threshold)),
+            "episodes (count)".to_string(),
+        ),
+        (ce_idx, ce_title, format!("CE{u}")),
+    ]
+    .into_iter()
+    .filter_map(|(i, t, y)| i.map(|i| (i, t, y)))
+    .collect();
+    let mut facets: BTreeMap<Option<u32>, Vec<&GroupRow>> = BTreeMap::new();
+    for r in input.rows {
+        facets.entry(r.key.model).or_default().push(r);
+    }
+    let xs: Vec<f64> = input
+        .rows
+        .iter()
+        .filter_map(|r| r.key.axes[xpos].as_f64())
+        .collect();
+    let symlog = plot::symlog_threshold(&xs);
+    for (model, rs) in facets {
+        let mut panels = Vec::new();
+        for (si, ptitle, ylabel) in &panels_def {
+            let mut series: BTreeMap<Vec<AxisValue>, ParamSeries> = BTreeMap::new();
+            for r in &rs {
+                let other: Vec<AxisValue> = r
+                    .key
+                    .axes
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| *i != xpos)
+                    .map(|(_, v)| v.clone())
+                    .collect();
+                let label = line_label(g, xpos, &other);
+                let ci = &r.stats[*si];
+                series
+                    .entry(other)
+                    .or_insert_with(|| (label, Vec::new()))
+                    .1
+                    .push((
+                        r.key.axes[xpos].as_f64().unwrap_or(f64::NAN),
+                        ci.point,
+                        ci.lo,
+                        ci.hi,
+                    ));
             }
-            let facet = Facet {
-                axes: vec![("x".to_string(), AxisValue::Str(xname.clone()))],
-                model,
-            };
-            let (stem, desc) = push("fig-axis", &facet, &ds.models);
-            let desc = desc.trim_start_matches("x = ").to_string();
-            let model_desc = desc
-                .split_once(", ")
-                .map(|d| d.1.to_string())
-                .unwrap_or_default();
-            plot::fig_vs_axis(
+            panels.push((
+                ptitle.clone(),
+                ylabel.clone(),
+                series.into_values().collect::<Vec<_>>(),
+            ));
+        }
+        let facet = Facet {
+            axes: vec![("x".to_string(), AxisValue::Str(xname.clone()))],
+            model,
+        };
+        let (stem, desc) = out.push("fig-axis", &facet, &ds.models);
+        let desc = desc.trim_start_matches("x = ").to_string();
+        let model_desc = desc
+            .split_once(", ")
+            .map(|d| d.1.to_string())
+            .unwrap_or_default();
+        plot::fig_vs_axis(
+            &stem,
+            &panels,
+            &axis_label(&xname, symlog.is_some()),
+            &titled(
+                &format!("Tail statistics vs {xname} (mean over seeds, 95% CI)"),
+                &model_desc,
+            ),
+            symlog,
+        )?;
+    }
+    Ok(())
+}
+
+/// 6. Heatmaps of the paired Δ vs β = 0 of the σ-quantile and of the first evaluation
+///    CE, per facet of the layout.
+fn fig_heatmaps(input: &FigureInput, hm: &HeatmapLayout, out: &mut Written) -> Result<()> {
+    let (ds, opts, stats_list) = (input.ds, input.opts, input.stats_list);
+    let s = opts.sigma;
+    let u = input.unit();
+    let ce_key = opts
+        .ce_betas
+        .first()
+        .map(|b| format!("ce_{}", fmt_plain(*b)))
+        .unwrap_or_else(|| "ce".to_string());
+    let defs = [
+        ("fig-heatmap-quantile", QUANTILE, format!("{s}-quantile")),
+        (
+            "fig-heatmap-ce",
+            stat_index(stats_list, &ce_key).unwrap_or(usize::MAX),
+            match opts.ce_betas.first() {
+                Some(b) => format!("CE at β = {}", fmt_plain(*b)),
+                None => "CE".to_string(),
+            },
+        ),
+    ];
+    for (kind, si, what) in defs {
+        if si == usize::MAX {
+            continue;
+        }
+        for (facet, cells) in hm.cells(input.rows, si) {
+            let (stem, desc) = out.push(kind, &facet, &ds.models);
+            plot::fig_heatmap(
                 &stem,
-                &panels,
-                &axis_label(&xname, symlog.is_some()),
+                &hm.xlabels,
+                &hm.ylabels,
+                &cells,
+                "β (risk parameter)",
+                &hm.ylabel,
                 &titled(
-                    &format!("Tail statistics vs {xname} (mean over seeds, 95% CI)"),
-                    &model_desc,
+                    &format!("Paired Δ {what} vs β = 0 (mean over seeds; * = 95% CI excludes 0)"),
+                    &desc,
                 ),
-                symlog,
+                &format!("Δ {what}{u}, β − (β = 0)"),
             )?;
         }
     }
-
-    // 6. Heatmaps of the paired Δ vs β = 0.
-    if let Some(hm) = heatmap_layout(g, rows, &ds.models).filter(|_| opts.draws("heatmap")) {
-        let ce_key = opts
-            .ce_betas
-            .first()
-            .map(|b| format!("ce_{}", table::fmt_plain(*b)))
-            .unwrap_or_else(|| "ce".to_string());
-        let defs = [
-            (
-                "fig-heatmap-quantile",
-                table::QUANTILE,
-                format!("{s}-quantile"),
-            ),
-            (
-                "fig-heatmap-ce",
-                table::stat_index(stats_list, &ce_key).unwrap_or(usize::MAX),
-                match opts.ce_betas.first() {
-                    Some(b) => format!("CE at β = {}", table::fmt_plain(*b)),
-                    None => "CE".to_string(),
-                },
-            ),
-        ];
-        for (kind, si, what) in defs {
-            if si == usize::MAX {
-                continue;
-            }
-            for (facet, cells) in hm.cells(rows, si) {
-                let (stem, desc) = push(kind, &facet, &ds.models);
-                plot::fig_heatmap(
-                    &stem,
-                    &hm.xlabels,
-                    &hm.ylabels,
-                    &cells,
-                    "β (risk parameter)",
-                    &hm.ylabel,
-                    &titled(
-                        &format!(
-                            "Paired Δ {what} vs β = 0 (mean over seeds; * = 95% CI excludes 0)"
-                        ),
-                        &desc,
-                    ),
-                    &format!("Δ {what}{u}, β − (β = 0)"),
-                )?;
-            }
-        }
-    }
-
-    Ok(out)
+    Ok(())
 }
 
 /// The axis of the axis figure: `--x`, else β when it has at least
-/// [`super::AUTO_AXIS_MIN`] values; its position in the grouping axes.
+/// [`AUTO_AXIS_MIN`] values; its position in the grouping axes.
 fn axis_figure_axis(g: &Grouping, groups: &[Group], opts: &ReportOptions) -> Option<usize> {
     match &opts.x_axis {
         Some(x) => g.axes.iter().position(|a| a == x),
@@ -738,7 +811,7 @@ fn axis_figure_axis(g: &Grouping, groups: &[Group], opts: &ReportOptions) -> Opt
             let mut vals: Vec<&AxisValue> = groups.iter().map(|x| &x.key.axes[p]).collect();
             vals.sort();
             vals.dedup();
-            (vals.len() >= super::AUTO_AXIS_MIN).then_some(p)
+            (vals.len() >= AUTO_AXIS_MIN).then_some(p)
         }
     }
 }
@@ -800,10 +873,7 @@ struct HeatmapLayout {
 
 fn heatmap_layout(g: &Grouping, rows: &[GroupRow], models: &[ModelInfo]) -> Option<HeatmapLayout> {
     let bp = g.beta_pos?;
-    if !rows
-        .iter()
-        .any(|r| matches!(r.paired, table::Paired::Diff { .. }))
-    {
+    if !rows.iter().any(|r| matches!(r.paired, Paired::Diff { .. })) {
         return None;
     }
     let mut betas: Vec<AxisValue> = rows
@@ -862,7 +932,7 @@ impl HeatmapLayout {
     fn cells(&self, rows: &[GroupRow], si: usize) -> Vec<(Facet, Vec<Vec<plot::HeatCell>>)> {
         let mut out: BTreeMap<Facet, Vec<Vec<plot::HeatCell>>> = BTreeMap::new();
         for r in rows {
-            let table::Paired::Diff { diff, .. } = &r.paired else {
+            let Paired::Diff { diff, .. } = &r.paired else {
                 continue;
             };
             let facet = Facet {
@@ -904,271 +974,6 @@ fn keyed_label(g: &Grouping, axes: &[AxisValue]) -> String {
         .map(|(a, v)| format!("{a}={v}"))
         .collect::<Vec<_>>()
         .join(", ")
-}
-
-/// The settings object of summary.json.
-pub fn settings_json(
-    opts: &ReportOptions,
-    ds: &Dataset,
-    g: &Grouping,
-    s: &ReportSummary,
-    worst: Option<&super::worst::Worst>,
-) -> String {
-    let v = serde_json::json!({
-        "dataset": opts.dir.display().to_string(),
-        "sigma": opts.sigma,
-        "window": opts.window,
-        "threshold": opts.threshold,
-        "bootstrap_reps": opts.bootstrap_reps,
-        "bootstrap_seed": opts.bootstrap_seed,
-        "level": LEVEL,
-        "grouping": g.axes,
-        "by_model": g.by_model,
-        "axes": ds.axes,
-        "n_runs": s.n_runs,
-        "n_used": s.n_used,
-        "n_diverged": s.n_diverged,
-        "n_missing": s.n_missing,
-        "diverged": opts.diverged.name(),
-        "worst_return": worst.and_then(|w| w.uniform),
-        "ce_beta": opts.ce_betas,
-        "rsem_version": env!("CARGO_PKG_VERSION"),
-        "dataset_rsem_version": ds.version,
-    });
-    v.to_string()
-}
-
-/// The text of report.md.
-pub fn report_md(
-    opts: &ReportOptions,
-    ds: &Dataset,
-    g: &Grouping,
-    s: &ReportSummary,
-    tables: &str,
-    figs: &[FigureFile],
-    worst: Option<&super::worst::Worst>,
-) -> String {
-    let mut md = String::new();
-    let sig = opts.sigma;
-    let _ = writeln!(md, "# rsem report\n");
-    // A hand-kept or script-made commentary (e.g. the paper's numbers beside ours) lives in
-    // DIR/comparison.md, so regenerating the report never loses it.
-    if let Ok(notes) = std::fs::read_to_string(opts.dir.join("comparison.md")) {
-        let _ = writeln!(md, "{}\n", notes.trim_end());
-    }
-    let _ = writeln!(md, "## Settings\n");
-    let _ = writeln!(md, "- dataset: `{}`", opts.dir.display());
-    let _ = writeln!(
-        md,
-        "- rsem version: {} (report); dataset written by {}",
-        env!("CARGO_PKG_VERSION"),
-        ds.version.as_deref().unwrap_or("unknown")
-    );
-    let _ = writeln!(md, "- grid axes: {}", ds.axes.join(", "));
-    let mut gr = if g.axes.is_empty() {
-        "none".to_string()
-    } else {
-        g.axes.join(", ")
-    };
-    if g.by_model {
-        gr.push_str(" + test model");
-    }
-    let _ = writeln!(md, "- grouping: {gr}");
-    if !opts.skip_figures.is_empty() {
-        let _ = writeln!(
-            md,
-            "- figures left out (`--skip-figures`): {}",
-            opts.skip_figures.join(", ")
-        );
-    }
-    let _ = writeln!(md, "- sigma (risk level σ): {}", table::fmt_plain(sig));
-    let _ = writeln!(
-        md,
-        "- window (moving quantile): {} test episodes",
-        opts.window
-    );
-    let _ = writeln!(md, "- threshold: {}", table::fmt_plain(opts.threshold));
-    let _ = writeln!(
-        md,
-        "- bootstrap: {} replicates, seed {}, {}% percentile intervals, seed = resampling \
-         unit, stratified per group",
-        opts.bootstrap_reps,
-        opts.bootstrap_seed,
-        LEVEL * 100.0
-    );
-    let _ = writeln!(
-        md,
-        "- runs: {} total, {} used, {} diverged, {} ok without test returns",
-        s.n_runs, s.n_used, s.n_diverged, s.n_missing
-    );
-    let _ = writeln!(
-        md,
-        "- diverged runs: {}",
-        match (opts.diverged, worst) {
-            (Diverged::Worst, Some(w)) => format!(
-                "scored as the worst outcome (return {} on every test episode) and kept in \
-                 every statistic and pairing (`--diverged worst`)",
-                w.describe()
-            ),
-            (Diverged::Worst, None) => "none to score (`--diverged worst`)".to_string(),
-            (Diverged::Drop, _) => {
-                "left out of the statistics, counted per group (`--diverged drop`)".to_string()
-            }
-        }
-    );
-    let ce: Vec<String> = opts.ce_betas.iter().map(|b| table::fmt_plain(*b)).collect();
-    let _ = writeln!(
-        md,
-        "- evaluation β of the certainty equivalents: {}",
-        ce.join(", ")
-    );
-    let _ = writeln!(
-        md,
-        "- files: {} test_returns, {} train_curves, {} runs table part(s)",
-        ds.n_files.0, ds.n_files.1, ds.n_files.2
-    );
-    if ds.models.len() > 1 || g.by_model {
-        let list: Vec<String> = ds
-            .models
-            .iter()
-            .map(|m| {
-                format!(
-                    "{} (length {}, masspole {}, masscart {}, force_mag {})",
-                    m.index,
-                    m.length_label(),
-                    table::fmt_plain(m.masspole),
-                    table::fmt_plain(m.masscart),
-                    table::fmt_plain(m.force_mag)
-                )
-            })
-            .collect();
-        let _ = writeln!(md, "- test models: {}", list.join("; "));
-    }
-    for w in &s.warnings {
-        let _ = writeln!(md, "- warning: {w}");
-    }
-
-    let _ = writeln!(md, "\n## Statistics\n");
-    let _ = writeln!(
-        md,
-        "Per run and test model, over its test returns: `quantile` = empirical \
-         {sig}-quantile (the floor({sig}·n)+1-th smallest return), `cvar` = mean of the \
-         worst max(1, ceil({sig}·n)) returns, `mean`, `median`, `iqm` (interquartile mean, \
-         25% trimmed), `count_below` / `frac_below` = number / fraction of returns below {}, \
-         `moving_quantile_mean` = mean of the moving-window {sig}-quantile curve (window {}), \
-         `ce` = certainty equivalent (1/β)·log mean e^{{βR}} at the run's own β (the criterion \
-         that agent optimises; the mean for β = 0), `ce_b` = the same at a fixed evaluation \
-         β = b for every agent (one criterion for all), `variance` / `std` of the test \
-         returns (n − 1 denominator). \
-         Each cell is the mean over seeds `[95% CI]` (percentile bootstrap over seeds). \
-         `diff_vs_beta0` = paired difference stat(β) − stat(β = 0) on the seeds present in \
-         both groups; `p_improve` = fraction of seed pairs where the β ≠ 0 run has the higher \
-         {sig}-quantile (ties ½). `p_holm` = two-sided bootstrap p-value of Δ = 0 \
-         (2·min(P(Δ* ≤ 0), P(Δ* ≥ 0)) over the paired replicates), Holm-adjusted over all \
-         comparisons of that table; each table ends with a multiple-comparison note (how many \
-         CIs exclude 0 against about 5% of them by chance). `n_diverged` counts the group's \
-         diverged runs in every table. `ref` marks the β = 0 reference rows, `NA` a missing value. \
-         Returns are printed with 2 decimals, fractions and probabilities with 3; \
-         summary.csv / summary.json hold full precision.\n",
-        table::fmt_plain(opts.threshold),
-        opts.window
-    );
-    md.push_str(tables);
-
-    let _ = writeln!(md, "\n## Figures\n");
-    let captions = |kind: &str| -> String {
-        match kind {
-            "fig-quantile" => format!(
-                "Moving-window {sig}-quantile of the test returns (window {} test episodes) vs \
-                 test-run index (end of the window). Thick line: median across seeds; band: \
-                 95% percentile-bootstrap interval of that median (seeds resampled, {} \
-                 replicates); thin line: the run with the smallest seed.",
-                opts.window, opts.bootstrap_reps
-            ),
-            "fig-tail" => "Empirical CDF P(R ≤ x) of the test returns pooled over seeds, \
-                           for returns below the pooled median; log y axis."
-                .to_string(),
-            "fig-training" => format!(
-                "Training return per episode, smoothed per run with a trailing moving \
-                 average of {TRAIN_SMOOTH} episodes for legibility (x = last episode of the \
-                 window); line: mean across seeds; \
-                 band: 95% percentile-bootstrap interval over seeds; both evaluated on at \
-                 most {TRAIN_POINTS} evenly spaced episodes and the last one."
-            ),
-            "fig-axis" => format!(
-                "Tail statistics of the test returns against a numeric grid axis: the \
-                 {sig}-quantile, CVaR_{sig}, the number of test episodes with return below {} \
-                 and the certainty equivalent (columns `quantile`, `cvar`, `count_below`, `{}`). \
-                 Markers: mean over seeds; bars: 95% percentile-bootstrap intervals; one line \
-                 per value of the other grouping axes, dodged horizontally. Ticks are at the \
-                 axis values and labelled with them; an axis with both signs (β) is drawn on a \
-                 symmetric-log scale (linear within ± its smallest non-zero |value|).",
-                table::fmt_plain(opts.threshold),
-                opts.ce_betas
-                    .first()
-                    .map(|b| format!("ce_{}", table::fmt_plain(*b)))
-                    .unwrap_or_else(|| "ce".into())
-            ),
-            "fig-heatmap-quantile" | "fig-heatmap-ce" => format!(
-                "Paired difference Δ = stat(β) − stat(β = 0) on common seeds (the \
-                 `diff_vs_beta0` column of the `{}` table) per β ≠ 0 and test model (or second \
-                 grouping axis). Diverging colours centred on 0 (blue: β better, red: worse); \
-                 a bold border and `*` mark cells whose 95% CI excludes 0 (not adjusted for \
-                 multiplicity: see the note under the table and the `p_holm` column); grey: no \
-                 comparison.",
-                if kind == "fig-heatmap-ce" {
-                    opts.ce_betas
-                        .first()
-                        .map(|b| format!("ce_{}", table::fmt_plain(*b)))
-                        .unwrap_or_else(|| "ce".into())
-                } else {
-                    "quantile".to_string()
-                }
-            ),
-            _ => format!(
-                "Mean {sig}-quantile of the test returns across seeds with its 95% bootstrap \
-                 interval (the `quantile` column) vs the test model ({}); points are dodged \
-                 horizontally per β.",
-                param_label(varying_param(&ds.models))
-            ),
-        }
-    };
-    let titles = [
-        (
-            "fig-quantile",
-            "Moving-window tail quantile (Fig. 2 replica)",
-        ),
-        ("fig-tail", "Lower tail of the test returns"),
-        ("fig-training", "Training curves"),
-        ("fig-vs-model", "Tail quantile vs test model"),
-        ("fig-axis", "Tail statistics vs a grid axis"),
-        (
-            "fig-heatmap-quantile",
-            "Paired Δ of the tail quantile vs β = 0",
-        ),
-        (
-            "fig-heatmap-ce",
-            "Paired Δ of the certainty equivalent vs β = 0",
-        ),
-    ];
-    for (kind, title) in titles {
-        let these: Vec<&FigureFile> = figs.iter().filter(|f| f.kind == kind).collect();
-        if these.is_empty() {
-            continue;
-        }
-        let _ = writeln!(md, "### {title}\n");
-        let _ = writeln!(md, "{}\n", captions(kind));
-        for f in these {
-            let name = f.png.file_name().unwrap().to_string_lossy();
-            let svg = f.svg.file_name().unwrap().to_string_lossy();
-            if !f.facet.is_empty() {
-                let _ = writeln!(md, "**{}**\n", f.facet);
-            }
-            let _ = writeln!(md, "![]({name})\n");
-            let _ = writeln!(md, "([SVG]({svg}))\n");
-        }
-    }
-    md
 }
 
 #[cfg(test)]

@@ -367,8 +367,9 @@ pub fn bootstrap_rng(seed: u64) -> Xoshiro256PlusPlus {
     Xoshiro256PlusPlus::seed_from_u64(seed)
 }
 
-/// Uniform index in `0..n` (multiply-shift; `n > 0`).
-fn uniform_index(rng: &mut Xoshiro256PlusPlus, n: usize) -> usize {
+/// Uniform index in `0..n` (multiply-shift; `n > 0`): every resample of the report draws
+/// its indices with this.
+pub fn uniform_index(rng: &mut impl Rng, n: usize) -> usize {
     ((rng.next_u64() as u128 * n as u128) >> 64) as usize
 }
 

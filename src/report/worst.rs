@@ -13,7 +13,7 @@ use std::path::Path;
 use anyhow::{bail, Result};
 
 use super::load::Dataset;
-use super::table::fmt_plain;
+use super::number::fmt_plain;
 
 /// How `--diverged worst` scores each diverged run: as its worst possible test return on
 /// every test episode, each run by its *own* bound.
@@ -116,14 +116,14 @@ pub fn worst_returns(ds: &Dataset, given: Option<f64>) -> Result<Worst> {
     if let Some(w) = recorded {
         return Ok(Worst::uniform(w, ds));
     }
-    if super::is_cartpole(ds) {
+    if ds.is_cartpole() {
         return Ok(Worst::uniform(0.0, ds));
     }
     bail!(
         "{}: the worst possible return of environment `{}` is unknown: pass --worst-return \
          VALUE or --diverged drop",
         ds.dir.display(),
-        super::env_name(ds).unwrap_or_default()
+        ds.env_name().unwrap_or_default()
     )
 }
 
