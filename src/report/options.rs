@@ -35,7 +35,7 @@ pub struct ReportOptions {
     /// How diverged runs enter the statistics (`--diverged`).
     pub diverged: Diverged,
     /// Worst possible return of one test episode (`--worst-return`); `None`
-    /// = each run's own, see [`super::worst::worst_returns`].
+    /// = each run's own (its environment's bound, `worst::worst_returns`).
     pub worst_return: Option<f64>,
     /// Numeric axis of the axis figure (`--x`); `None` = β when the dataset
     /// has at least [`AUTO_AXIS_MIN`] β values.
@@ -109,8 +109,8 @@ impl Default for ReportOptions {
 /// How diverged runs enter the statistics.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Diverged {
-    /// Scored as the worst possible outcome: return [`super::worst::worst_returns`] on
-    /// every test episode, under every test model (the default), so paired
+    /// Scored as the worst possible outcome: the run's worst return (`worst::worst_returns`)
+    /// on every test episode, under every test model (the default), so paired
     /// comparisons keep every seed and no survivorship bias arises.
     Worst,
     /// Left out of the statistics (only counted per group).
