@@ -25,7 +25,6 @@
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use rsem::cartpole::{reset_state, step_batches_on, Batch, LanePhysics, Physics};
 use rsem::config::{Baseline, RunConfig};
-use rsem::em::{train_pack, Agent};
 use rsem::evaluate::test_pack;
 use rsem::grid::Grid;
 use rsem::policy::{init_params, kernels_on, n_params, pack};
@@ -33,6 +32,7 @@ use rsem::rng::{stream, Purpose};
 use rsem::simd::Isa;
 use rsem::store::Dataset;
 use rsem::sweep::train_and_test;
+use rsem::train::{train_agents, Agent};
 use std::hint::black_box;
 use std::time::Duration;
 
@@ -129,7 +129,7 @@ fn agents16(n: usize) -> Vec<Agent> {
 
 /// Train and test `agents` as one pack of width L; returns the real env-steps.
 fn agent_run<const L: usize>(cfg: &RunConfig, agents: &[Agent]) -> u64 {
-    let outs = train_pack::<L>(cfg, agents);
+    let outs = train_agents::<L>(cfg, agents, Isa::selected());
     let params: Vec<Vec<f64>> = outs.iter().map(|o| o.params.clone()).collect();
     let seeds: Vec<u64> = agents.iter().map(|a| a.seed).collect();
     let (_, test_steps) = test_pack::<L>(
@@ -157,13 +157,13 @@ fn em(c: &mut Criterion) {
             baseline,
             ..RunConfig::default()
         };
-        let steps: u64 = train_pack::<16>(&cfg, &agents)
+        let steps: u64 = train_agents::<16>(&cfg, &agents, Isa::selected())
             .iter()
             .map(|o| o.env_steps)
             .sum();
         g.throughput(Throughput::Elements(steps));
         g.bench_function(name, |b| {
-            b.iter(|| black_box(train_pack::<16>(&cfg, &agents)))
+            b.iter(|| black_box(train_agents::<16>(&cfg, &agents, Isa::selected())))
         });
     }
     g.finish();

@@ -10,10 +10,10 @@
 
 use rsem::cartpole::{reset_state, step_batches_on, Batch, LanePhysics, Physics};
 use rsem::config::RunConfig;
-use rsem::em::{train_queue, Agent, TrainOutcome};
 use rsem::evaluate::test_pack;
 use rsem::rng::{stream, Purpose};
 use rsem::simd::Isa;
+use rsem::train::{train, Agent, Queue, TrainOutcome};
 use std::time::Instant;
 
 fn main() {
@@ -38,11 +38,10 @@ fn main() {
     // Training: one queue of all agents on 16 lane slots (a lane loads the next agent as
     // soon as its own is done); lane occupancy from the trainer's own lane-step counts.
     let t0 = Instant::now();
-    let mut it = all.iter().copied().enumerate();
-    let mut trained: Vec<Option<TrainOutcome>> = vec![None; all.len()];
-    let lane_steps = train_queue::<16>(&cfg, &mut || it.next(), &mut |i, o| trained[i] = Some(o));
+    let mut queue = Queue::new(&all);
+    let lane_steps = train::<16>(&cfg, &mut queue, Isa::selected());
     train_s += t0.elapsed().as_secs_f64();
-    let trained: Vec<TrainOutcome> = trained.into_iter().map(|o| o.unwrap()).collect();
+    let trained: Vec<TrainOutcome> = queue.into_outcomes();
     for (chunk, outs) in all.chunks(16).zip(trained.chunks(16)) {
         for o in outs {
             o.lengths.iter().for_each(|&v| eat(v as u64));

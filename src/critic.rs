@@ -4,7 +4,7 @@
 //! (β ≠ 0) or R_t (β = 0, REINFORCE). Subtracting a function of the state alone, b(s_t),
 //! leaves the expected gradient unchanged (E_a[∇log π(a|s)] = 0) and can reduce its
 //! variance; the best such b is close to E[w_t | s_t]. The batch baselines of
-//! [`crate::em::step_weights`] are one constant per batch; this module provides a
+//! [`crate::train::step_weights`] are one constant per batch; this module provides a
 //! state-dependent one, fitted by least squares to the E-step targets, as the authors'
 //! public code does for REINFORCE (a learned baseline).
 //!

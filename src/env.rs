@@ -17,9 +17,9 @@
 //!   [`train_env_index`] and [`test_env_index`]. So results stay a pure function of the run's
 //!   configuration for any lane, pack, thread count, ISA and shard.
 //!
-//! The E-step weights of eq. (8) need the reward-to-go of arbitrary per-step rewards
-//! ([`reward_to_go_rewards`]); with cart-pole's +1 per step it equals
-//! [`crate::em::reward_to_go`] to the bit.
+//! The E-step weights of eq. (8) take the reward-to-go of the per-step rewards
+//! ([`crate::train::reward_to_go`]), or, for an environment with [`Env::UNIT_REWARD`], read
+//! them from a table by steps left ([`crate::train::UnitRewardWeights`]).
 
 use crate::cartpole::{reset_state, Batch, LanePhysics, Physics};
 use crate::real::Real;
@@ -164,25 +164,4 @@ pub fn ended_lanes<const L: usize>(was_alive: &[bool; L], alive: &[bool; L]) -> 
         ended |= ((was_alive[l] & !alive[l]) as u64) << l;
     }
     ended
-}
-
-/// Discounted reward-to-go R_t = Σ_{t'≥t} γ^{t'−t} r_{t'} of one episode's rewards (the R_t
-/// of eq. 8). Same recursion and order of operations as [`crate::em::reward_to_go`]
-/// (`acc = r_t + γ·acc`), so all-ones rewards give its bits exactly.
-pub fn reward_to_go_rewards(rewards: &[f64], gamma: f64) -> Vec<f64> {
-    let mut r = vec![0.0; rewards.len()];
-    reward_to_go_rewards_into(rewards, gamma, &mut r);
-    r
-}
-
-/// [`reward_to_go_rewards`] into `out[..rewards.len()]` (the trainer's per-lane scratch:
-/// no allocation per episode).
-#[inline]
-pub fn reward_to_go_rewards_into(rewards: &[f64], gamma: f64, out: &mut [f64]) {
-    let out = &mut out[..rewards.len()];
-    let mut acc = 0.0;
-    for t in (0..rewards.len()).rev() {
-        acc = rewards[t] + gamma * acc;
-        out[t] = acc;
-    }
 }

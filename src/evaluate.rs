@@ -8,9 +8,8 @@
 //! β are paired.
 
 use crate::cartpole::Physics;
-use crate::em::choose_actions;
 use crate::env::{ended_lanes, test_env_index, CartPole, Env};
-use crate::policy::{self, Layout};
+use crate::policy::{self, choose_actions, Layout};
 use crate::real::Real;
 use crate::risky_chain::{Chain, RiskyChain};
 use crate::rng::{stream, LaneStreams, Purpose};

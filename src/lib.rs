@@ -2,7 +2,7 @@
 //!
 //! The pipeline runs one way: a YAML grid ([`grid`]) is validated into run configurations
 //! ([`config`]); the sweep ([`sweep`]) packs runs into SIMD packs and schedules them with
-//! rayon; each pack is trained by the EM trainer ([`em`], the paper's eq. 8/9) on
+//! rayon; each pack is trained by the EM trainer ([`train`], the paper's eq. 8/9) on
 //! Gymnasium-exact cart-pole ([`cartpole`]) with an MLP policy ([`policy`]), optionally a learned baseline ([`critic`]), and Adam
 //! ([`optim`]), then tested ([`evaluate`]); finished runs become records written to a
 //! Parquet dataset ([`store`]), which [`report`] turns into tail statistics and figures.
@@ -11,7 +11,6 @@ pub mod cartpole;
 pub mod cli;
 pub mod config;
 pub mod critic;
-pub mod em;
 pub mod env;
 pub mod evaluate;
 pub mod grid;
@@ -27,3 +26,4 @@ pub mod solve;
 
 pub mod store;
 pub mod sweep;
+pub mod train;

@@ -14,7 +14,7 @@
 //! These are the stable forms (no exp of a large positive number anywhere).
 
 use crate::real::Real;
-use crate::rng::{uniform_f64, Stream};
+use crate::rng::{uniform_f64, LaneStreams, Stream};
 
 /// Parameter count for hidden width `h`.
 pub const fn n_params(h: usize) -> usize {
@@ -203,6 +203,37 @@ pub fn prob_right<T: Real, const L: usize>(d: &[T; L]) -> [T; L] {
         p[l] = d[l].sigmoid();
     }
     p
+}
+
+/// The action of every lane: greedy (d > 0, i.e. π(1|s) > ½), or sampled with one uniform
+/// per lane from the lane's stream (every lane draws, so a lane's k-th step always uses its
+/// stream's k-th number after the reset draws).
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+pub(crate) fn choose_actions<T: Real, const L: usize>(
+    d: &[T; L],
+    rngs: &mut LaneStreams<L>,
+    greedy: bool,
+) -> [bool; L] {
+    // Lane loops written out (not `array::from_fn`, which may be outlined and then compiled
+    // at baseline, outside the ISA wrapper).
+    let mut right = [false; L];
+    if greedy {
+        for l in 0..L {
+            right[l] = d[l] > T::ZERO;
+        }
+    } else {
+        let p = prob_right(d);
+        let bits = rngs.next_u64();
+        let mut u = [T::ZERO; L];
+        for l in 0..L {
+            u[l] = T::unit_from_bits(bits[l]);
+        }
+        for l in 0..L {
+            right[l] = u[l] < p[l];
+        }
+    }
+    right
 }
 
 /// log π(a|s) per lane (a = 1 when `right[l]`).

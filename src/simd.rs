@@ -32,7 +32,7 @@ pub enum Isa {
     Portable,
     /// x86-64 with AVX2 (8 f32 per register).
     Avx2,
-    /// x86-64 with AVX-512 F/BW/DQ/VL (16 f32 per register: one pack of [`crate::em::LANES`]).
+    /// x86-64 with AVX-512 F/BW/DQ/VL (16 f32 per register: one pack of [`crate::train::LANES`]).
     Avx512,
 }
 

@@ -2,13 +2,13 @@
 //!
 //! The scheduler decides only *where and when* a run executes, never *what* it computes:
 //! a run's record is a pure function of its configuration (its lane, its queue and the
-//! queue's width do not matter, see [`crate::em`] and [`crate::evaluate`]), so the dataset
+//! queue's width do not matter, see [`crate::train`] and [`crate::evaluate`]), so the dataset
 //! is identical for any `--threads`, any sharding, and after any interruption and resume.
 //!
 //! Flow: select the runs of this shard that are not committed yet → group them by
 //! [`RunConfig::pack_key`](crate::config::RunConfig::pack_key) (runs that share everything
 //! but seed and β) → one shared [`AgentPool`] per group → rayon tasks ([`drain_pool`], up to
-//! `threads` per pool) run packs of L lane slots on the pool with [`train_lanes`]: a lane
+//! `threads` per pool) run packs of L lane slots on the pool with [`train`]: a lane
 //! loads the pool's next agent as soon as its agent finished (the EM iterations of
 //! eqs. (7)–(9) run on each lane's own clock), and in a group's tail, when a pack is at most
 //! half full, it hands its agents over at their episode boundaries to narrower packs or to
@@ -32,12 +32,13 @@
 //! keeps the value already there).
 
 use crate::config::Status;
-use crate::em::{train_lanes, Agent, Job, LaneSource, LaneSteps, Migrant, TrainOutcome, LANES};
 use crate::env::EnvKind;
 use crate::evaluate::{chain_policy, test_env, EnvTestSpec, TestModel};
 use crate::grid::{Grid, RunSpec};
 use crate::record::RunRecord;
+use crate::simd::Isa;
 use crate::store::Dataset;
+use crate::train::{train, Agent, Job, LaneSource, LaneSteps, Migrant, TrainOutcome, LANES};
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
@@ -320,11 +321,11 @@ pub fn drain_pool(
             width: w,
         };
         steps.add(match w {
-            16 => train_lanes::<16>(cfg, &mut src),
-            8 => train_lanes::<8>(cfg, &mut src),
-            4 => train_lanes::<4>(cfg, &mut src),
-            2 => train_lanes::<2>(cfg, &mut src),
-            _ => train_lanes::<1>(cfg, &mut src),
+            16 => train::<16>(cfg, &mut src, Isa::selected()),
+            8 => train::<8>(cfg, &mut src, Isa::selected()),
+            4 => train::<4>(cfg, &mut src, Isa::selected()),
+            2 => train::<2>(cfg, &mut src, Isa::selected()),
+            _ => train::<1>(cfg, &mut src, Isa::selected()),
         });
         pool.busy.fetch_sub(1, Ordering::SeqCst);
     }

@@ -7,11 +7,11 @@
 mod common;
 use common::*;
 use rsem::config::{RunConfig, Status};
-use rsem::em::{train_pack_on, Agent};
 use rsem::evaluate::{chain_policy, test_env_on, EnvTestSpec, TestModel};
 use rsem::grid::Grid;
 use rsem::risky_chain::Chain;
 use rsem::simd::Isa;
+use rsem::train::{train_agents, Agent};
 
 fn chain_config(extra: &str) -> RunConfig {
     let text = format!(
@@ -37,7 +37,7 @@ fn agents() -> Vec<Agent> {
 
 type Bits = (Vec<u32>, Vec<u64>, Status, Vec<u64>, u64);
 
-fn bits(o: &rsem::em::TrainOutcome) -> Bits {
+fn bits(o: &rsem::train::TrainOutcome) -> Bits {
     (
         o.lengths.clone(),
         o.returns.iter().map(|r| r.to_bits()).collect(),
@@ -60,13 +60,13 @@ fn chain_agent_in_a_queue_equals_the_agent_alone_on_every_isa_path() {
     for baseline in ["none", "critic", "batch_mean\n  episodes_per_iter: 4"] {
         let cfg = chain_config(&format!("  baseline: {baseline}\n"));
         let a = agents();
-        let queue = train_pack_on::<16>(Isa::Portable, &cfg, &a);
+        let queue = train_agents::<16>(&cfg, &a, Isa::Portable);
         for (i, ag) in a.iter().enumerate() {
-            let alone = train_pack_on::<1>(Isa::Portable, &cfg, &[*ag]);
+            let alone = train_agents::<1>(&cfg, &[*ag], Isa::Portable);
             assert_eq!(bits(&queue[i]), bits(&alone[0]), "{baseline}: agent {i}");
         }
         for isa in Isa::ALL.into_iter().filter(|i| i.available()) {
-            let got = train_pack_on::<16>(isa, &cfg, &a);
+            let got = train_agents::<16>(&cfg, &a, isa);
             for (g, w) in got.iter().zip(&queue) {
                 assert_eq!(bits(g), bits(w), "{baseline}: {isa:?}");
             }
@@ -109,7 +109,7 @@ fn spec<'a>(
 fn chain_test_runs_are_the_same_on_every_isa_path_and_in_any_pack() {
     let cfg = chain_config("");
     let a = agents();
-    let outs = train_pack_on::<16>(Isa::Portable, &cfg, &a[..16]);
+    let outs = train_agents::<16>(&cfg, &a[..16], Isa::Portable);
     let params: Vec<Vec<f64>> = outs.iter().map(|o| o.params.clone()).collect();
     let seeds: Vec<u64> = a[..16].iter().map(|x| x.seed).collect();
     for greedy in [false, true] {
@@ -144,7 +144,7 @@ fn chain_test_runs_are_the_same_on_every_isa_path_and_in_any_pack() {
 fn policy_table_probabilities_are_the_ones_the_agents_act_with() {
     let cfg = chain_config("  fall_prob: 0.0\n");
     let a = agents();
-    let outs = train_pack_on::<16>(Isa::Portable, &cfg, &a[..16]);
+    let outs = train_agents::<16>(&cfg, &a[..16], Isa::Portable);
     for (o, ag) in outs.iter().zip(&a) {
         let p = chain_policy(cfg.hidden as usize, &o.params, &cfg.chain);
         assert_eq!(p.len(), 10);

@@ -31,11 +31,11 @@ use rsem::critic::{
     critic_init, fit, fit_on, init_params, loss_grad, loss_grad_fixed, loss_grad_generic,
     loss_grad_given, n_params, to_lane, values, values_fixed, values_generic, CriticLayout,
 };
-use rsem::em::{train_pack, train_pack_on, Agent, TrainOutcome, LANES};
 use rsem::grid::Grid;
 use rsem::optim::{AdamParams, Optimizer, OptimizerKind};
 use rsem::rng::{stream, uniform_f64, Purpose, Stream};
 use rsem::simd::Isa;
+use rsem::train::{train_agents, Agent, TrainOutcome, LANES};
 
 fn rng(i: u64) -> Stream {
     // Test-local streams (seeds far from anything the trainer uses in other tests).
@@ -509,7 +509,7 @@ fn critic_init_is_deterministic_per_seed_and_independent_of_the_policy_stream() 
     assert_ne!(a, critic_init(&cfg, 12));
     // Same seed, same width, same draw order as the policy's first layer: had the critic
     // used the policy's stream, its first 80 numbers would be the policy's w1 and b1.
-    let policy = rsem::em::initial_params(&cfg, 11);
+    let policy = rsem::train::initial_params(&cfg, 11);
     assert_ne!(a[..80], policy[..80]);
     assert_eq!(
         a,
@@ -633,14 +633,17 @@ fn critic_queue_equals_each_agent_trained_alone() {
             let queue = trainer_agents(11);
             let alone: Vec<TrainOutcome> = queue
                 .iter()
-                .map(|a| train_pack::<1>(&cfg, std::slice::from_ref(a)).remove(0))
+                .map(|a| {
+                    train_agents::<1>(&cfg, std::slice::from_ref(a), Isa::selected()).remove(0)
+                })
                 .collect();
-            let none = train_pack::<LANES>(
+            let none = train_agents::<LANES>(
                 &RunConfig {
                     baseline: Baseline::None,
                     ..cfg.clone()
                 },
                 &queue,
+                Isa::selected(),
             );
             assert!(
                 alone.iter().zip(&none).any(|(a, b)| a.lengths != b.lengths),
@@ -658,12 +661,12 @@ fn critic_queue_equals_each_agent_trained_alone() {
                 }
             };
             let order: Vec<usize> = (0..queue.len()).collect();
-            check_queue(train_pack::<4>(&cfg, &queue), &order);
-            check_queue(train_pack::<LANES>(&cfg, &queue), &order);
+            check_queue(train_agents::<4>(&cfg, &queue, Isa::selected()), &order);
+            check_queue(train_agents::<LANES>(&cfg, &queue, Isa::selected()), &order);
             let order: Vec<usize> = vec![10, 5, 0, 7, 7, 1, 9, 2, 3];
             let sub: Vec<Agent> = order.iter().map(|&i| queue[i]).collect();
-            check_queue(train_pack::<4>(&cfg, &sub), &order);
-            check_queue(train_pack::<2>(&cfg, &sub), &order);
+            check_queue(train_agents::<4>(&cfg, &sub, Isa::selected()), &order);
+            check_queue(train_agents::<2>(&cfg, &sub, Isa::selected()), &order);
         }
     }
 }
@@ -693,14 +696,14 @@ fn critic_trainer_same_bits_on_every_isa_path() {
         ..critic_cfg(1, 16)
     });
     for cfg in &cfgs {
-        let want16 = train_pack_on::<16>(Isa::Portable, cfg, &agents);
-        let want4 = train_pack_on::<4>(Isa::Portable, cfg, &agents[..3]);
+        let want16 = train_agents::<16>(cfg, &agents, Isa::Portable);
+        let want4 = train_agents::<4>(cfg, &agents[..3], Isa::Portable);
         for &isa in &paths {
-            let got = train_pack_on::<16>(isa, cfg, &agents);
+            let got = train_agents::<16>(cfg, &agents, isa);
             for (a, b) in got.iter().zip(&want16) {
                 assert_eq!(outcome_bits(a), outcome_bits(b), "{isa:?} {cfg:?}");
             }
-            let got = train_pack_on::<4>(isa, cfg, &agents[..3]);
+            let got = train_agents::<4>(cfg, &agents[..3], isa);
             for (a, b) in got.iter().zip(&want4) {
                 assert_eq!(outcome_bits(a), outcome_bits(b), "{isa:?} {cfg:?}");
             }

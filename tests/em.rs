@@ -1,10 +1,10 @@
-//! The Monte-Carlo EM trainer `rsem::em` (risk-sensitive REINFORCE, the paper's eq. 8/9).
+//! The Monte-Carlo EM trainer `rsem::train` (risk-sensitive REINFORCE, the paper's eq. 8/9).
 //!
 //! Pinned here:
 //! - the E-step weights: `reward_to_go` by hand, `step_weights` for β > 0, β < 0, β = 0
 //!   (w = R_t), trajectory weighting (eq. 9), log-space normalisation (finite for β = ±5
 //!   on 200-step returns, equal to e^{βR}/mean(e^{βR}) where that is finite), baselines;
-//! - **eq. (8) to the last bit**: SGD, N = K = 1, raw weights, summed: `train_pack`'s
+//! - **eq. (8) to the last bit**: SGD, N = K = 1, raw weights, summed: `train_agents`'s
 //!   final parameters equal a hand-written loop θ ← θ + α·sign(β)·Σ_t e^{βR_t}∇log π(a_t|s_t)
 //!   (w = R_t for β = 0) over the same rollout, bit for bit, for 1 and 3 episodes and
 //!   β ∈ {−0.01, 0, +0.01}; and equal to the same update computed in f64 from
@@ -28,15 +28,21 @@ use proptest::prelude::*;
 use rand_core::Rng;
 use rsem::cartpole::{reset_state, Batch, LanePhysics, Physics};
 use rsem::config::{Baseline, Reduce, RunConfig, Status, Weighting};
-use rsem::em::{
-    initial_params, max_return, normalize_exponent, reward_to_go, step_weights, step_weights_into,
-    train_pack, Agent, TrainOutcome, UnitRewardWeights, LANES,
-};
 use rsem::evaluate::test_pack;
 use rsem::optim::{OptimizerKind, Schedule};
 use rsem::policy::{self, accumulate_grad, forward, log_prob_and_grad, Layout};
 use rsem::real::Real;
 use rsem::rng::{stream, Purpose};
+use rsem::simd::Isa;
+use rsem::train::{
+    initial_params, max_return, normalize_exponent, reward_to_go, step_weights, step_weights_into,
+    train_agents, Agent, TrainOutcome, UnitRewardWeights, LANES,
+};
+
+/// The reward-to-go of an episode of `len` steps of reward +1 (cart-pole's).
+fn unit_rtg(len: usize, gamma: f64) -> Vec<f64> {
+    reward_to_go(&vec![1.0; len], gamma)
+}
 
 fn close(a: f64, b: f64, rel: f64) -> bool {
     (a - b).abs() <= rel * a.abs().max(b.abs()) + 1e-300
@@ -47,16 +53,16 @@ fn close(a: f64, b: f64, rel: f64) -> bool {
 // ---------------------------------------------------------------------------------------
 
 #[test]
-fn reward_to_go_by_hand() {
-    assert_eq!(reward_to_go(0, 0.5), Vec::<f64>::new());
-    assert_eq!(reward_to_go(1, 0.5), vec![1.0]);
-    assert_eq!(reward_to_go(1, 0.99), vec![1.0]);
+fn unit_reward_to_go_by_hand() {
+    assert_eq!(unit_rtg(0, 0.5), Vec::<f64>::new());
+    assert_eq!(unit_rtg(1, 0.5), vec![1.0]);
+    assert_eq!(unit_rtg(1, 0.99), vec![1.0]);
     // γ = 0.5: R_2 = 1, R_1 = 1 + 0.5 = 1.5, R_0 = 1 + 0.5·1.5 = 1.75 (exact in binary).
-    assert_eq!(reward_to_go(3, 0.5), vec![1.75, 1.5, 1.0]);
+    assert_eq!(unit_rtg(3, 0.5), vec![1.75, 1.5, 1.0]);
     // γ = 1: undiscounted, R_t = len − t.
-    assert_eq!(reward_to_go(4, 1.0), vec![4.0, 3.0, 2.0, 1.0]);
+    assert_eq!(unit_rtg(4, 1.0), vec![4.0, 3.0, 2.0, 1.0]);
     // γ = 0.99, 200 steps: R_0 = (1 − 0.99²⁰⁰)/(1 − 0.99) = 86.6020...
-    let r = reward_to_go(200, 0.99);
+    let r = unit_rtg(200, 0.99);
     assert!(
         close(r[0], (1.0 - 0.99f64.powi(200)) / 0.01, 1e-12),
         "{}",
@@ -67,7 +73,7 @@ fn reward_to_go_by_hand() {
 
 #[test]
 fn step_weights_by_hand() {
-    let rtg = vec![reward_to_go(3, 0.5)]; // [1.75, 1.5, 1]
+    let rtg = vec![unit_rtg(3, 0.5)]; // [1.75, 1.5, 1]
     let none = Baseline::None;
     // β > 0: e^{βR_t}.
     let w = step_weights(&rtg, 0.4, Weighting::RewardToGo, 0, none);
@@ -90,7 +96,7 @@ fn step_weights_by_hand() {
         assert_eq!(w, vec![vec![1.75, 1.5, 1.0]]);
     }
     // Eq. (9): trajectory weighting, the whole return on every step.
-    let two = vec![reward_to_go(3, 0.5), reward_to_go(2, 0.5)]; // R_0 = 1.75 and 1.5
+    let two = vec![unit_rtg(3, 0.5), unit_rtg(2, 0.5)]; // R_0 = 1.75 and 1.5
     let w = step_weights(&two, 0.4, Weighting::Trajectory, 0, none);
     assert_eq!(
         w,
@@ -109,7 +115,7 @@ fn step_weights_by_hand() {
 #[test]
 fn normalized_weights_are_the_raw_weights_times_a_constant_power_of_two() {
     // R_max for 200 steps: Σ_{t<200} γ^t, exactly R_0 of a full episode.
-    assert_eq!(max_return(200, 0.99), reward_to_go(200, 0.99)[0]);
+    assert_eq!(max_return(200, 0.99), unit_rtg(200, 0.99)[0]);
     assert_eq!(max_return(200, 1.0), 200.0);
     // j = round(β·R_max / ln 2) for β > 0, 0 for β ≤ 0.
     assert_eq!(normalize_exponent(0.01, 200, 0.99), 1); // 0.866 / 0.693 = 1.25
@@ -120,11 +126,7 @@ fn normalized_weights_are_the_raw_weights_times_a_constant_power_of_two() {
         // γ = 0.99: e^{βR} is a finite f64 for |β| ≤ 5, and the normalised weight is that
         // raw weight times 2^{−j}, bit for bit: the same constant for every step, episode
         // and iteration of the run.
-        let rtg = vec![
-            reward_to_go(200, 0.99),
-            reward_to_go(37, 0.99),
-            reward_to_go(1, 0.99),
-        ];
+        let rtg = vec![unit_rtg(200, 0.99), unit_rtg(37, 0.99), unit_rtg(1, 0.99)];
         for beta in [5.0, 0.3, 0.01, -0.3, -5.0] {
             let j = normalize_exponent(beta, 200, 0.99);
             let raw = step_weights(&rtg, beta, weighting, 0, Baseline::None);
@@ -139,7 +141,7 @@ fn normalized_weights_are_the_raw_weights_times_a_constant_power_of_two() {
         }
         // γ = 1: e^{5·200} overflows f64; normalised, every weight is finite and ≤ √2, and
         // the full episode's first step (R = R_max) weighs e^{5·200 − j·ln 2} ≈ 1.
-        let rtg = vec![reward_to_go(200, 1.0), reward_to_go(37, 1.0)];
+        let rtg = vec![unit_rtg(200, 1.0), unit_rtg(37, 1.0)];
         let raw = step_weights(&rtg, 5.0, weighting, 0, Baseline::None);
         assert!(raw.iter().flatten().any(|v| !v.is_finite()));
         let j = normalize_exponent(5.0, 200, 1.0);
@@ -158,11 +160,7 @@ fn normalized_weights_are_the_raw_weights_times_a_constant_power_of_two() {
 
 #[test]
 fn baselines() {
-    let rtg = vec![
-        reward_to_go(50, 0.99),
-        reward_to_go(13, 0.99),
-        reward_to_go(200, 0.99),
-    ];
+    let rtg = vec![unit_rtg(50, 0.99), unit_rtg(13, 0.99), unit_rtg(200, 0.99)];
     for beta in [0.0, 0.02, -0.05] {
         for normalize in [0, normalize_exponent(beta, 200, 0.99)] {
             let plain = step_weights(&rtg, beta, Weighting::RewardToGo, normalize, Baseline::None);
@@ -225,7 +223,7 @@ proptest! {
         traj in any::<bool>(),
     ) {
         let weighting = if traj { Weighting::Trajectory } else { Weighting::RewardToGo };
-        let rtg: Vec<Vec<f64>> = lens.iter().map(|&l| reward_to_go(l, gamma)).collect();
+        let rtg: Vec<Vec<f64>> = lens.iter().map(|&l| unit_rtg(l, gamma)).collect();
         // Episodes of at most 200 steps: R ≤ R_max(200, γ), so every weight is ≤ √2.
         let j = normalize_exponent(beta, 200, gamma);
         let w = step_weights(&rtg, beta, weighting, j, Baseline::None);
@@ -288,7 +286,7 @@ proptest! {
         let mut table = UnitRewardWeights::new(beta, j, gamma);
         let (mut a, mut b) = (Vec::new(), Vec::new());
         for lens in &iters {
-            let rtg: Vec<f64> = lens.iter().flat_map(|&n| reward_to_go(n as usize, gamma)).collect();
+            let rtg: Vec<f64> = lens.iter().flat_map(|&n| unit_rtg(n as usize, gamma)).collect();
             step_weights_into(&rtg, lens, beta, weighting, j, baseline, &mut a);
             table.weights_into(lens, weighting, baseline, &mut b);
             prop_assert_eq!(bits(&a), bits(&b), "lens {:?}", lens);
@@ -424,7 +422,7 @@ fn reference_reward_to_go_matches_library_bits() {
         for gamma in [0.5, 0.99, 1.0] {
             assert_eq!(
                 bits(&hand_reward_to_go(len, gamma)),
-                bits(&reward_to_go(len, gamma))
+                bits(&unit_rtg(len, gamma))
             );
         }
     }
@@ -442,7 +440,7 @@ fn eq8_update_bit_for_bit() {
             .iter()
             .flat_map(|&seed| betas.iter().map(move |&beta| Agent { seed, beta }))
             .collect();
-        let outs = train_pack::<LANES>(&cfg, &agents);
+        let outs = train_agents::<LANES>(&cfg, &agents, Isa::selected());
         for (a, out) in agents.iter().zip(&outs) {
             let (lengths, params) = reference_train(&cfg, a.seed, a.beta);
             let want: Vec<f64> = params.iter().map(|p| p[0] as f64).collect();
@@ -480,7 +478,7 @@ fn eq8_update_matches_f64_formula() {
         let theta0_32: Vec<[f32; 1]> = policy::pack(&[initial_params(&cfg, seed)]);
         let theta0: Vec<f64> = theta0_32.iter().map(|p| p[0] as f64).collect();
         let ep = reference_rollout(&cfg, &theta0_32, seed, 0);
-        let rtg = reward_to_go(ep.obs.len(), cfg.gamma);
+        let rtg = unit_rtg(ep.obs.len(), cfg.gamma);
         for beta in [-0.5, -0.01, 0.0, 0.01, 0.1] {
             let w = eq8_weights(beta, &rtg);
             let mut delta = vec![0.0f64; theta0.len()];
@@ -491,7 +489,7 @@ fn eq8_update_matches_f64_formula() {
                     *d += cfg.lr * sign(beta) * w[t] * gk;
                 }
             }
-            let out = &train_pack::<1>(&cfg, &[Agent { seed, beta }])[0];
+            let out = &train_agents::<1>(&cfg, &[Agent { seed, beta }], Isa::selected())[0];
             let got: Vec<f64> = out.params.iter().zip(&theta0).map(|(p, q)| p - q).collect();
             let scale = delta.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             assert!(scale > 1e-5, "update too small to test: {scale}");
@@ -550,7 +548,7 @@ fn risk_averse_step_lowers_the_actions_before_failure() {
             ep.terminated && n >= 8,
             "seed {seed}: want a failing episode, got {n} steps"
         );
-        let rtg = reward_to_go(n, base.gamma);
+        let rtg = unit_rtg(n, base.gamma);
         let states: Vec<[f64; 4]> = ep
             .obs
             .iter()
@@ -585,7 +583,7 @@ fn risk_averse_step_lowers_the_actions_before_failure() {
                     lr: eps / norm,
                     ..base.clone()
                 };
-                let out = &train_pack::<1>(&cfg, &[Agent { seed, beta }])[0];
+                let out = &train_agents::<1>(&cfg, &[Agent { seed, beta }], Isa::selected())[0];
                 assert_eq!(out.lengths, vec![n as u32]);
                 let step: f64 = out
                     .params
@@ -694,8 +692,8 @@ fn pack_results_equal_agents_run_alone() {
         beta: -0.01,
     };
     let others = companions();
-    let alone16 = &train_pack::<LANES>(&cfg, &[target])[0];
-    let alone1 = &train_pack::<1>(&cfg, &[target])[0];
+    let alone16 = &train_agents::<LANES>(&cfg, &[target], Isa::selected())[0];
+    let alone1 = &train_agents::<1>(&cfg, &[target], Isa::selected())[0];
     assert_eq!(alone16.status, Status::Ok);
     assert_eq!(alone16.lengths.len(), 30);
     assert_eq!(fingerprint(alone16), fingerprint(alone1), "L=16 vs L=1");
@@ -703,7 +701,7 @@ fn pack_results_equal_agents_run_alone() {
         let mut agents = others.clone();
         agents.insert(pos, target);
         assert_eq!(agents.len(), LANES);
-        let outs = train_pack::<LANES>(&cfg, &agents);
+        let outs = train_agents::<LANES>(&cfg, &agents, Isa::selected());
         assert_eq!(
             fingerprint(&outs[pos]),
             fingerprint(alone16),
@@ -713,7 +711,7 @@ fn pack_results_equal_agents_run_alone() {
         if pos == 9 {
             let mut diverged = 0;
             for (a, o) in agents.iter().zip(&outs) {
-                let solo = &train_pack::<1>(&cfg, &[*a])[0];
+                let solo = &train_agents::<1>(&cfg, &[*a], Isa::selected())[0];
                 assert_eq!(fingerprint(o), fingerprint(solo), "{a:?}");
                 diverged += (o.status == Status::Diverged) as usize;
             }
@@ -725,7 +723,7 @@ fn pack_results_equal_agents_run_alone() {
     // A partial pack (5 agents) with the target last.
     let mut agents = others[..4].to_vec();
     agents.push(target);
-    let outs = train_pack::<LANES>(&cfg, &agents);
+    let outs = train_agents::<LANES>(&cfg, &agents, Isa::selected());
     assert_eq!(outs.len(), 5);
     assert_eq!(fingerprint(&outs[4]), fingerprint(alone16));
 }
@@ -746,7 +744,7 @@ fn test_pack_results_equal_agents_tested_alone() {
             beta: 0.01,
         },
     ];
-    let mut params: Vec<Vec<f64>> = train_pack::<LANES>(&cfg, &agents)
+    let mut params: Vec<Vec<f64>> = train_agents::<LANES>(&cfg, &agents, Isa::selected())
         .into_iter()
         .map(|o| o.params)
         .collect();
@@ -827,7 +825,7 @@ fn same_seed_pairs_across_beta() {
         assert_ne!(bits(&p), bits(&initial_params(&cfg, seed + 1)));
         let betas = [-1.0, -0.01, 0.0, 0.01, 1.0];
         let agents: Vec<Agent> = betas.iter().map(|&beta| Agent { seed, beta }).collect();
-        let outs = train_pack::<LANES>(&cfg, &agents);
+        let outs = train_agents::<LANES>(&cfg, &agents, Isa::selected());
         for o in &outs {
             assert_eq!(
                 o.lengths, outs[0].lengths,
@@ -851,7 +849,7 @@ fn same_seed_pairs_across_beta() {
     // Test episodes are keyed by seed only (test_pack takes no β): two agents with the same
     // seed and the same parameters get identical test returns whatever else is packed.
     let cfg = short_config();
-    let outs = train_pack::<LANES>(
+    let outs = train_agents::<LANES>(
         &cfg,
         &[
             Agent {
@@ -860,6 +858,7 @@ fn same_seed_pairs_across_beta() {
             },
             Agent { seed: 8, beta: 0.5 },
         ],
+        Isa::selected(),
     );
     let h = cfg.hidden as usize;
     let p = outs[0].params.clone();
@@ -887,7 +886,7 @@ fn divergence_guard() {
         ..RunConfig::default()
     };
     let bad = Agent { seed: 1, beta: 5.0 };
-    let out = &train_pack::<LANES>(&cfg, &[bad])[0];
+    let out = &train_agents::<LANES>(&cfg, &[bad], Isa::selected())[0];
     assert_eq!(out.status, Status::Diverged);
     assert!(out.params.is_empty());
     assert!(
@@ -905,7 +904,7 @@ fn divergence_guard() {
     );
     assert_eq!(
         fingerprint(out),
-        fingerprint(&train_pack::<1>(&cfg, &[bad])[0])
+        fingerprint(&train_agents::<1>(&cfg, &[bad], Isa::selected())[0])
     );
 
     // Default Adam: β = 5 with raw weights diverges (e^{5R_0} overflows f32 once R_0 > 17.7,
@@ -923,7 +922,7 @@ fn divergence_guard() {
             beta: -0.01,
         },
     ];
-    let outs = train_pack::<LANES>(&cfg, &agents);
+    let outs = train_agents::<LANES>(&cfg, &agents, Isa::selected());
     assert_eq!(outs[1].status, Status::Diverged);
     assert!(outs[1].params.is_empty());
     assert!(outs[1].lengths.len() < 30);
@@ -937,7 +936,7 @@ fn divergence_guard() {
         assert_eq!(outs[i].lengths.len(), 30);
         assert_eq!(
             fingerprint(&outs[i]),
-            fingerprint(&train_pack::<LANES>(&cfg, &agents[i..=i])[0])
+            fingerprint(&train_agents::<LANES>(&cfg, &agents[i..=i], Isa::selected())[0])
         );
     }
     // Normalisation removes the overflow: the same β = 5 agent stays finite.
@@ -945,7 +944,7 @@ fn divergence_guard() {
         normalize: true,
         ..short_config()
     };
-    let o = &train_pack::<LANES>(&norm, &[agents[1]])[0];
+    let o = &train_agents::<LANES>(&norm, &[agents[1]], Isa::selected())[0];
     assert_eq!(o.status, Status::Ok);
     assert!(o.params.iter().all(|v| v.is_finite()));
 }
@@ -971,7 +970,7 @@ fn several_episodes_and_gradient_steps_per_iteration() {
             baseline: Baseline::Standardize,
             ..RunConfig::default()
         };
-        train_pack::<LANES>(&cfg, &agents)
+        train_agents::<LANES>(&cfg, &agents, Isa::selected())
     };
     let n1k1 = run(1, 1);
     let n4k1 = run(4, 1);
@@ -1003,11 +1002,11 @@ fn several_episodes_and_gradient_steps_per_iteration() {
         train_episodes: 24,
         ..RunConfig::default()
     };
-    let pack = train_pack::<LANES>(&cfg, &agents);
+    let pack = train_agents::<LANES>(&cfg, &agents, Isa::selected());
     for i in 0..agents.len() {
         assert_eq!(
             fingerprint(&pack[i]),
-            fingerprint(&train_pack::<1>(&cfg, &agents[i..=i])[0])
+            fingerprint(&train_agents::<1>(&cfg, &agents[i..=i], Isa::selected())[0])
         );
     }
 }
@@ -1023,9 +1022,7 @@ fn several_episodes_and_gradient_steps_per_iteration() {
 /// N = 2, K = 2 with normalisation, a baseline and mean reduction, and for L = 16 and L = 4.
 #[test]
 fn every_isa_path_gives_the_portable_bits() {
-    use rsem::em::train_pack_on;
     use rsem::evaluate::{test_pack_on, TestSpec};
-    use rsem::simd::Isa;
     let paper = RunConfig {
         train_episodes: 300,
         ..RunConfig::default()
@@ -1048,8 +1045,8 @@ fn every_isa_path_gives_the_portable_bits() {
     let paths: Vec<Isa> = Isa::ALL.into_iter().filter(|i| i.available()).collect();
     eprintln!("ISA paths on this CPU: {paths:?}");
     for cfg in [&paper, &options] {
-        let want16 = train_pack_on::<16>(Isa::Portable, cfg, &agents);
-        let want4 = train_pack_on::<4>(Isa::Portable, cfg, &agents[..4]);
+        let want16 = train_agents::<16>(cfg, &agents, Isa::Portable);
+        let want4 = train_agents::<4>(cfg, &agents[..4], Isa::Portable);
         let params: Vec<Vec<f64>> = want16.iter().map(|o| o.params.clone()).collect();
         let seeds: Vec<u64> = agents.iter().map(|a| a.seed).collect();
         for greedy in [false, true] {
@@ -1072,7 +1069,7 @@ fn every_isa_path_gives_the_portable_bits() {
             }
         }
         for &isa in &paths {
-            let got = train_pack_on::<16>(isa, cfg, &agents);
+            let got = train_agents::<16>(cfg, &agents, isa);
             for (g, w) in got.iter().zip(&want16) {
                 assert_eq!(g.lengths, w.lengths, "{isa:?}");
                 assert_eq!(g.status, w.status, "{isa:?}");
@@ -1081,7 +1078,7 @@ fn every_isa_path_gives_the_portable_bits() {
                 assert_eq!(gb, wb, "{isa:?}: parameters differ");
             }
             assert_eq!(
-                train_pack_on::<4>(isa, cfg, &agents[..4]),
+                train_agents::<4>(cfg, &agents[..4], isa),
                 want4,
                 "{isa:?} L=4"
             );
@@ -1114,7 +1111,9 @@ fn normalize_is_an_exact_constant_rescale_of_the_gradient() {
             beta,
         })
         .collect();
-    let run = |cfg: &RunConfig, a: &Agent| train_pack::<1>(cfg, std::slice::from_ref(a)).remove(0);
+    let run = |cfg: &RunConfig, a: &Agent| {
+        train_agents::<1>(cfg, std::slice::from_ref(a), Isa::selected()).remove(0)
+    };
     let tiny_eps = RunConfig {
         adam_eps: 1e-30,
         ..base.clone()
@@ -1183,19 +1182,21 @@ fn schedule_units_agree_for_one_gradient_step_per_iteration() {
         })
         .collect();
     let both = |cfg: RunConfig| {
-        let a = train_pack::<LANES>(
+        let a = train_agents::<LANES>(
             &RunConfig {
                 schedule_unit: ScheduleUnit::Iteration,
                 ..cfg.clone()
             },
             &agents,
+            Isa::selected(),
         );
-        let b = train_pack::<LANES>(
+        let b = train_agents::<LANES>(
             &RunConfig {
                 schedule_unit: ScheduleUnit::Step,
                 ..cfg
             },
             &agents,
+            Isa::selected(),
         );
         let f = |o: &[TrainOutcome]| o.iter().map(fingerprint).collect::<Vec<_>>();
         (f(&a), f(&b))

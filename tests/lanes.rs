@@ -1,23 +1,22 @@
-//! The per-lane-clock trainer (`train_pack`: a lane does its iteration's E-step weights and
-//! M-step as soon as its own N episodes have ended and starts its next one while the others
-//! keep stepping) must give the bits of the lockstep trainer it replaced (every lane waited
-//! for the pack's longest episode before a lockstep M-step): same episode lengths, same
-//! final parameters, same status and step counts, over the settings that take different
-//! code paths (N = 1, 2, 4, 8; hidden width 16 and otherwise; K = 1 and K > 1; SGD and
-//! Adam; normalisation; baselines over all N episodes; mean reduction; trajectory
-//! weighting; full and partial packs; a diverging agent).
+//! The trainer's outcomes pinned to the bit: every call below must hash (episode lengths,
+//! final parameters, status, step counts) to a recorded value, over the settings that take
+//! different code paths (N = 1, 2, 4, 8; hidden width 16 and otherwise; K = 1 and K > 1;
+//! SGD and Adam; normalisation; baselines over all N episodes; mean reduction; trajectory
+//! weighting; full and partial packs; a diverging agent). The recorded values are the
+//! outcomes of a lockstep M-step over the whole pack (every lane waiting for the pack's
+//! longest episode), so they also pin that running each lane on its own clock changes no
+//! bit.
 //!
-//! The reference: while both trainers existed these tests compared them outcome by outcome
-//! and printed a hash of the lockstep trainer's outcomes per call; those hashes are the
-//! expected values below (the lockstep trainer was then deleted). Also here: a queue of
+//! Also here: a queue of
 //! agents on L lane slots gives each agent the outcome it has alone, and so does an agent
 //! handed over between packs of other widths at its episode boundaries (the sweep's tail).
 
 use rsem::config::{Baseline, Reduce, RunConfig, Status, Weighting};
-use rsem::em::{
-    train_lanes, train_pack, train_queue, Agent, Job, LaneSource, Migrant, TrainOutcome, LANES,
-};
 use rsem::optim::{OptimizerKind, Schedule};
+use rsem::simd::Isa;
+use rsem::train::{
+    train, train_agents, Agent, Job, LaneSource, Migrant, Queue, TrainOutcome, LANES,
+};
 
 fn bits(o: &TrainOutcome) -> (Vec<u32>, Vec<u64>, String, u64) {
     (
@@ -56,11 +55,10 @@ fn hash(outs: &[TrainOutcome]) -> u64 {
     h
 }
 
-/// The per-lane-clock trainer's outcomes must hash to `want`: the hash of the lockstep
-/// trainer's outcomes for the same call, recorded while both trainers existed (commit
-/// "One trainer for every N and K", where this test compared them outcome by outcome).
+/// The trainer's outcomes must hash to `want`, the recorded hash of the same call (the
+/// module doc says where the values come from).
 fn check<const L: usize>(cfg: &RunConfig, agents: &[Agent], want: u64) {
-    let new = train_pack::<L>(cfg, agents);
+    let new = train_agents::<L>(cfg, agents, Isa::selected());
     assert_eq!(new.len(), agents.len());
     assert_eq!(
         hash(&new),
@@ -71,7 +69,7 @@ fn check<const L: usize>(cfg: &RunConfig, agents: &[Agent], want: u64) {
 }
 
 #[test]
-fn per_lane_clocks_equal_lockstep_paper_protocol() {
+fn pinned_bits_paper_protocol() {
     let cfg = RunConfig {
         train_episodes: 300,
         ..RunConfig::default()
@@ -82,7 +80,7 @@ fn per_lane_clocks_equal_lockstep_paper_protocol() {
 }
 
 #[test]
-fn per_lane_clocks_equal_lockstep_variants() {
+fn pinned_bits_variants() {
     let base = RunConfig {
         train_episodes: 60,
         ..RunConfig::default()
@@ -135,7 +133,7 @@ fn per_lane_clocks_equal_lockstep_variants() {
 }
 
 #[test]
-fn per_lane_clocks_equal_lockstep_when_an_agent_diverges() {
+fn pinned_bits_when_an_agent_diverges() {
     // Raw e^{5R} weights and an absurd SGD step (as in tests/em.rs's divergence guard):
     // the agent is marked diverged at the same episode on both paths.
     let cfg = RunConfig {
@@ -149,7 +147,7 @@ fn per_lane_clocks_equal_lockstep_when_an_agent_diverges() {
     let mut a = agents(6);
     a[2].beta = 5.0;
     check::<LANES>(&cfg, &a, 0xa360f8f298e72ec3);
-    let outs = train_pack::<LANES>(&cfg, &a);
+    let outs = train_agents::<LANES>(&cfg, &a, Isa::selected());
     assert_eq!(outs[2].status, Status::Diverged);
     assert!(!outs[2].lengths.is_empty() && outs[2].lengths.len() < 40);
 }
@@ -204,7 +202,7 @@ fn multi_episode_configs() -> Vec<RunConfig> {
 }
 
 #[test]
-fn per_lane_clocks_equal_lockstep_for_several_episodes_per_iteration() {
+fn pinned_bits_for_several_episodes_per_iteration() {
     let want: [[u64; 3]; 10] = [
         [0x25e9bc34f20e8349, 0x7e28f259c8eb67b7, 0xc53bd302ba54a14d],
         [0x4da47184c5bb4871, 0xa2d819519a09f35f, 0xbb0f325c15795b03],
@@ -227,7 +225,7 @@ fn per_lane_clocks_equal_lockstep_for_several_episodes_per_iteration() {
 }
 
 #[test]
-fn per_lane_clocks_equal_lockstep_for_several_episodes_when_an_agent_diverges() {
+fn pinned_bits_for_several_episodes_when_an_agent_diverges() {
     let cfg = RunConfig {
         train_episodes: 40,
         episodes_per_iter: 4,
@@ -240,7 +238,7 @@ fn per_lane_clocks_equal_lockstep_for_several_episodes_when_an_agent_diverges() 
     let mut a = agents(6);
     a[2].beta = 5.0;
     check::<LANES>(&cfg, &a, 0x86aaef6d404758a5);
-    let outs = train_pack::<LANES>(&cfg, &a);
+    let outs = train_agents::<LANES>(&cfg, &a, Isa::selected());
     assert_eq!(outs[2].status, Status::Diverged);
     assert!(!outs[2].lengths.is_empty() && outs[2].lengths.len() < 40);
     assert_eq!(outs[2].lengths.len() % 4, 0, "diverges at an M-step");
@@ -277,7 +275,7 @@ fn queue_of_agents_equals_each_agent_trained_alone() {
         queue[5].beta = 5.0;
         let alone: Vec<TrainOutcome> = queue
             .iter()
-            .map(|a| train_pack::<1>(&cfg, std::slice::from_ref(a)).remove(0))
+            .map(|a| train_agents::<1>(&cfg, std::slice::from_ref(a), Isa::selected()).remove(0))
             .collect();
         let check_queue = |outs: Vec<TrainOutcome>, order: &[usize]| {
             assert_eq!(outs.len(), order.len());
@@ -286,17 +284,17 @@ fn queue_of_agents_equals_each_agent_trained_alone() {
             }
         };
         let order: Vec<usize> = (0..queue.len()).collect();
-        check_queue(train_pack::<4>(&cfg, &queue), &order);
-        check_queue(train_pack::<LANES>(&cfg, &queue), &order);
+        check_queue(train_agents::<4>(&cfg, &queue, Isa::selected()), &order);
+        check_queue(train_agents::<LANES>(&cfg, &queue, Isa::selected()), &order);
         // Another order, another composition (a subset, an agent twice).
         let order: Vec<usize> = vec![22, 5, 0, 13, 13, 7, 1, 19, 2, 11, 3];
         let sub: Vec<Agent> = order.iter().map(|&i| queue[i]).collect();
-        check_queue(train_pack::<4>(&cfg, &sub), &order);
-        check_queue(train_pack::<2>(&cfg, &sub), &order);
+        check_queue(train_agents::<4>(&cfg, &sub, Isa::selected()), &order);
+        check_queue(train_agents::<2>(&cfg, &sub, Isa::selected()), &order);
     }
 }
 
-/// The lane-step counts `train_queue` reports: every alive lane-step is one environment
+/// The lane-step counts `train` reports: every alive lane-step is one environment
 /// transition of some agent, and a pack computes all L lanes on each of its steps.
 #[test]
 fn queue_lane_steps_count_every_transition() {
@@ -306,10 +304,9 @@ fn queue_lane_steps_count_every_transition() {
         ..RunConfig::default()
     };
     let queue = agents(11);
-    let mut it = queue.iter().copied().enumerate();
-    let mut outs: Vec<Option<TrainOutcome>> = vec![None; queue.len()];
-    let counts = train_queue::<4>(&cfg, &mut || it.next(), &mut |i, o| outs[i] = Some(o));
-    let steps: u64 = outs.iter().map(|o| o.as_ref().unwrap().env_steps).sum();
+    let mut src = Queue::new(&queue);
+    let counts = train::<4>(&cfg, &mut src, Isa::selected());
+    let steps: u64 = src.into_outcomes().iter().map(|o| o.env_steps).sum();
     assert_eq!(counts.alive, steps);
     assert_eq!(counts.computed % 4, 0);
     assert!(counts.computed >= counts.alive && counts.computed < 4 * counts.alive);
@@ -365,7 +362,7 @@ impl LaneSource for HandOver {
     }
 }
 
-/// Tail hand-over (`em::Migrant`): agents that leave a pack at an episode boundary — with
+/// Tail hand-over (`train::Migrant`): agents that leave a pack at an episode boundary — with
 /// their parameters, optimisers, critic and a part-filled iteration buffer (N > 1) — and
 /// resume in packs of other widths, over and over, end with the bits they have trained
 /// alone (lengths, returns, parameters, status, steps).
@@ -392,7 +389,7 @@ fn handed_over_agents_equal_training_alone() {
         let queue = agents(11);
         let alone: Vec<TrainOutcome> = queue
             .iter()
-            .map(|a| train_pack::<1>(&cfg, std::slice::from_ref(a)).remove(0))
+            .map(|a| train_agents::<1>(&cfg, std::slice::from_ref(a), Isa::selected()).remove(0))
             .collect();
         for share_every in [0, 7] {
             let mut src = HandOver {
@@ -416,9 +413,9 @@ fn handed_over_agents_equal_training_alone() {
             let mut round = 0;
             loop {
                 let steps = match round % 3 {
-                    0 => train_lanes::<8>(&cfg, &mut src),
-                    1 => train_lanes::<4>(&cfg, &mut src),
-                    _ => train_lanes::<2>(&cfg, &mut src),
+                    0 => train::<8>(&cfg, &mut src, Isa::selected()),
+                    1 => train::<4>(&cfg, &mut src, Isa::selected()),
+                    _ => train::<2>(&cfg, &mut src, Isa::selected()),
                 };
                 assert!(steps.alive <= steps.computed);
                 round += 1;

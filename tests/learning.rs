@@ -7,7 +7,8 @@
 //! iteration) at β = 0 and β = ±0.01.
 
 use rsem::config::{Baseline, RunConfig, Status};
-use rsem::em::{train_pack, Agent, LANES};
+use rsem::simd::Isa;
+use rsem::train::{train_agents, Agent, LANES};
 
 fn last100_mean_over_seeds(
     cfg: &RunConfig,
@@ -15,7 +16,7 @@ fn last100_mean_over_seeds(
     seeds: std::ops::Range<u64>,
 ) -> (f64, Vec<f64>) {
     let agents: Vec<Agent> = seeds.map(|seed| Agent { seed, beta }).collect();
-    let outs = train_pack::<LANES>(cfg, &agents);
+    let outs = train_agents::<LANES>(cfg, &agents, Isa::selected());
     let per: Vec<f64> = outs
         .iter()
         .map(|o| {

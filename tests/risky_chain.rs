@@ -5,24 +5,38 @@
 #![allow(clippy::needless_range_loop)]
 
 use rsem::cartpole::{reset_state, Batch, LanePhysics, Physics};
-use rsem::em::reward_to_go;
-use rsem::env::{reward_to_go_rewards, test_env_index, train_env_index, CartPole, Env};
+use rsem::env::{test_env_index, train_env_index, CartPole, Env};
 use rsem::real::Real;
 use rsem::risky_chain::{features_f64, Chain, RiskyChain};
 use rsem::rng::{stream, Purpose, Stream};
+use rsem::train::{max_return, reward_to_go};
 
 const L: usize = 16;
 
+/// All-ones rewards (cart-pole's): R_t = 1 + γ·R_{t+1} to the bit, and R_0 of a full
+/// episode is `max_return` (the bound `normalize` scales by) to the bit.
 #[test]
-fn reward_to_go_of_all_ones_is_em_reward_to_go_to_the_bit() {
+fn reward_to_go_of_all_ones_starts_at_max_return_to_the_bit() {
     for &gamma in &[1.0, 0.99, 0.9, 0.5] {
         for len in [0usize, 1, 2, 7, 200, 500] {
-            let a = reward_to_go(len, gamma);
-            let b = reward_to_go_rewards(&vec![1.0; len], gamma);
-            assert_eq!(a.len(), b.len());
-            for (x, y) in a.iter().zip(&b) {
-                assert_eq!(x.to_bits(), y.to_bits(), "gamma {gamma} len {len}");
+            let r = reward_to_go(&vec![1.0; len], gamma);
+            assert_eq!(r.len(), len);
+            let mut next = 0.0;
+            for t in (0..len).rev() {
+                let want: f64 = 1.0 + gamma * next;
+                assert_eq!(
+                    r[t].to_bits(),
+                    want.to_bits(),
+                    "gamma {gamma} len {len} t {t}"
+                );
+                next = want;
             }
+            let r0 = r.first().copied().unwrap_or(0.0);
+            assert_eq!(
+                r0.to_bits(),
+                max_return(len as u32, gamma).to_bits(),
+                "gamma {gamma} len {len}"
+            );
         }
     }
 }
@@ -32,7 +46,7 @@ fn reward_to_go_of_arbitrary_rewards_by_hand() {
     // r = (-1, -1, -14.5), γ = 0.5: R_2 = -14.5, R_1 = -1 + 0.5·(-14.5) = -8.25,
     // R_0 = -1 + 0.5·(-8.25) = -5.125.
     assert_eq!(
-        reward_to_go_rewards(&[-1.0, -1.0, -14.5], 0.5),
+        reward_to_go(&[-1.0, -1.0, -14.5], 0.5),
         vec![-5.125, -8.25, -14.5]
     );
 }

@@ -2,9 +2,9 @@
 //! threads sharing a pool's last agents (an idle thread takes half of a busy pack's agents)
 //! change nothing in the records: they are those of one thread, for any thread count.
 
-use rsem::em::LANES;
 use rsem::grid::Grid;
 use rsem::sweep::{commit_now, train_and_test};
+use rsem::train::LANES;
 use std::sync::atomic::AtomicBool;
 use std::sync::Mutex;
 use std::time::Duration;

@@ -1,0 +1,405 @@
+//! The M-step of one lane's agent, and the critic's fit beside it.
+//!
+//! The policy's M-step takes K gradient steps on L(θ) = Σ_{i,t} w_{i,t} log π_θ(a_{i,t}|s_{i,t})
+//! over the iteration's *fixed* sample, each recomputing log π under the current θ. β > 0
+//! ascends L (maximise log p(O), eq. 6); β < 0 descends it (minimise log p(O′), eq. 7); so
+//! the step direction is sign(β)·∇L ([`direction_sign`]), and +∇L for β = 0. The step size
+//! α_k and Adam's bias correction follow [`ScheduleUnit`] ([`schedule_at`]).
+//!
+//! The kernels work on one agent in the single-agent, unit-major layout ([`MStepScratch`]),
+//! vectorised along the hidden units, with the per-parameter operations of the lane-minor
+//! kernels of [`crate::policy`] in the same order: the bits do not depend on the layout.
+
+use crate::config::RunConfig;
+use crate::critic::{self, CriticLayout};
+use crate::optim::{step_size, BiasCorrections, Optimizer, ScheduleUnit};
+use crate::policy::Layout;
+use crate::real::Real;
+
+/// Step size and Adam bias-correction index of a gradient step: `k` is the EM iteration,
+/// `taken` the optimiser's steps so far ([`crate::optim::ScheduleUnit`]).
+#[inline(always)]
+pub fn schedule_at(cfg: &RunConfig, k: usize, taken: u64) -> (f64, u64) {
+    schedule_at_lr(cfg, cfg.lr, k, taken)
+}
+
+/// [`schedule_at`] for base step size `lr` (the critic's, [`RunConfig::effective_critic_lr`]):
+/// the same schedule, decay and [`ScheduleUnit`] as the policy's, counting the critic
+/// optimiser's own steps under `ScheduleUnit::Step`.
+#[inline(always)]
+pub fn schedule_at_lr(cfg: &RunConfig, lr: f64, k: usize, taken: u64) -> (f64, u64) {
+    let i = match cfg.schedule_unit {
+        ScheduleUnit::Iteration => k as u64,
+        ScheduleUnit::Step => taken,
+    };
+    (step_size(lr, cfg.schedule, cfg.lr_decay, i), i + 1)
+}
+
+/// The critic fit of iteration k of one lane ([`crate::critic`]), φ^k → φ^{k+1}: `critic_steps`
+/// optimiser steps descending ½·mean_t (V_φ(s_t) − y_t)² on the iteration's sample, each at
+/// the critic's scheduled step size ([`schedule_at_lr`]). Returns whether the loss or a
+/// parameter became non-finite (the run diverged). `values` are V_φ(s_t) of `p` on `obs`,
+/// as the baseline computed them, and serve the first step ([`critic::loss_grad_given`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(super) fn critic_fit<T: Real>(
+    clay: CriticLayout,
+    cfg: &RunConfig,
+    p: &mut [[T; 1]],
+    opt: &mut Optimizer<T, 1>,
+    obs: &[[T; 4]],
+    targets: &[T],
+    values: &[T],
+    grad: &mut [[T; 1]],
+    k: usize,
+    bcs: &mut BiasCorrections,
+) -> bool {
+    let lr = cfg.effective_critic_lr();
+    for s in 0..cfg.critic_steps {
+        // The first step's V_φ(s_t) are the baseline's values (same φ, same sample).
+        let loss = if s == 0 {
+            critic::loss_grad_given(clay, p, obs, targets, values, grad)
+        } else {
+            critic::loss_grad(clay, p, obs, targets, grad)
+        };
+        if !loss.is_finite() {
+            return true;
+        }
+        // Descent as ascent along −∇ℓ (exact: see [`critic::fit`]).
+        for g in grad.iter_mut() {
+            g[0] = -g[0];
+        }
+        let (a, t) = schedule_at_lr(cfg, lr, k, opt.steps_taken());
+        opt.ascend_corrected(p, grad, a, bcs.at(t));
+        if !all_finite(p) {
+            return true;
+        }
+    }
+    false
+}
+
+/// Whether every value is finite, without a branch per value: an `any` that stops at the
+/// first non-finite value compiles to a scalar compare-and-branch loop over θ and ∇ after
+/// every M-step; this fold vectorises.
+#[inline(always)]
+pub(super) fn all_finite<T: Real>(xs: &[[T; 1]]) -> bool {
+    xs.iter().fold(true, |ok, x| ok & x[0].is_finite())
+}
+
+/// The M-step direction's sign: sign(β), and +1 for REINFORCE (β = 0).
+pub fn direction_sign(beta: f64) -> f64 {
+    if beta < 0.0 {
+        -1.0
+    } else {
+        1.0
+    }
+}
+
+/// Scratch of one lane's M-step in the single-agent, unit-major layout: parameters and
+/// gradient split into per-unit columns (j = 0..H contiguous), so that one step of one
+/// agent's backward pass is one fused loop over the hidden units, vectorised along j.
+pub(super) struct MStepScratch<T> {
+    w1: [Vec<T>; 4],
+    b1: Vec<T>,
+    w20: Vec<T>,
+    w21: Vec<T>,
+    /// w21 − w20 (the same value the lane-minor kernel computes at every step).
+    dw: Vec<T>,
+    pre: Vec<T>,
+    gw: [Vec<T>; 4],
+    gb1: Vec<T>,
+    g20: Vec<T>,
+    g21: Vec<T>,
+    grad: Vec<[T; 1]>,
+    /// c_t per step (fixed-width kernel).
+    c: Vec<T>,
+}
+
+impl<T: Real> MStepScratch<T> {
+    /// Scratch for hidden width `lay.hidden` and iterations of up to `cap` steps.
+    pub(super) fn new(lay: Layout, cap: usize) -> Self {
+        let h = lay.hidden;
+        let z = || vec![T::ZERO; h];
+        MStepScratch {
+            w1: [z(), z(), z(), z()],
+            b1: z(),
+            w20: z(),
+            w21: z(),
+            dw: z(),
+            pre: z(),
+            gw: [z(), z(), z(), z()],
+            gb1: z(),
+            g20: z(),
+            g21: z(),
+            grad: vec![[T::ZERO; 1]; lay.n_params()],
+            c: vec![T::ZERO; cap],
+        }
+    }
+}
+
+/// One agent's M-step (K gradient steps and optimiser steps) on its own episode: `obs`,
+/// `right`, `d0` (the rollout's logit differences, i.e. the forward pass under the current
+/// θ) and the E-step weights `w`, one per step. Returns whether the agent diverged.
+///
+/// Per parameter the operations and their order are exactly those of
+/// [`crate::policy::forward`] / [`crate::policy::accumulate_grad`] on that agent's lane (grad += term in
+/// step order, the same term expressions), only vectorised along the hidden units instead
+/// of along agents; so the result has the same bits as a lane-minor M-step over the pack
+/// (`tests/lanes.rs` pins those bits). The sample is the iteration's N
+/// episodes back to back (episode n outer, step t inner: the accumulation order of the
+/// gradient). `k` is the EM iteration (the schedule, [`schedule_at`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+pub(super) fn policy_m_step<T: Real>(
+    lay: Layout,
+    cfg: &RunConfig,
+    sign: T,
+    p: &mut [[T; 1]],
+    opt: &mut Optimizer<T, 1>,
+    obs: &[[T; 4]],
+    right: &[bool],
+    d0: &[T],
+    w: &[T],
+    s: &mut MStepScratch<T>,
+    k: usize,
+    bcs: &mut BiasCorrections,
+) -> bool {
+    for m in 0..cfg.m_steps {
+        if lay.hidden == 16 {
+            // `first` as a constant: the K = 1 loop is compiled without the recompute path.
+            if m == 0 {
+                lane_grad_fixed::<T, 16, true>(lay, p, obs, right, d0, w, &mut s.c, &mut s.grad);
+            } else {
+                lane_grad_fixed::<T, 16, false>(lay, p, obs, right, d0, w, &mut s.c, &mut s.grad);
+            }
+        } else {
+            lane_grad(lay, m == 0, p, obs, right, d0, w, s);
+        }
+        let grad = &mut s.grad;
+        for g in grad.iter_mut() {
+            g[0] *= sign;
+        }
+        let (lr, t) = schedule_at(cfg, k, opt.steps_taken());
+        opt.ascend_corrected(p, grad, lr, bcs.at(t));
+        if !(all_finite(grad) && all_finite(p)) {
+            return true;
+        }
+    }
+    false
+}
+
+/// One agent's gradient Σ_t w_t ∇log π(a_t|s_t) (unsigned) into `s.grad`, any H: see
+/// [`policy_m_step`]. `first`: θ is the rollout's θ, so `d0` is the forward pass's d.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+fn lane_grad<T: Real>(
+    lay: Layout,
+    first: bool,
+    p: &[[T; 1]],
+    obs: &[[T; 4]],
+    right: &[bool],
+    d0: &[T],
+    w: &[T],
+    s: &mut MStepScratch<T>,
+) {
+    let h = lay.hidden;
+    {
+        for j in 0..h {
+            for i in 0..4 {
+                s.w1[i][j] = p[lay.w1(j, i)][0];
+            }
+            s.b1[j] = p[lay.b1(j)][0];
+            s.w20[j] = p[lay.w2(0, j)][0];
+            s.w21[j] = p[lay.w2(1, j)][0];
+            s.dw[j] = s.w21[j] - s.w20[j];
+            for i in 0..4 {
+                s.gw[i][j] = T::ZERO;
+            }
+            s.gb1[j] = T::ZERO;
+            s.g20[j] = T::ZERO;
+            s.g21[j] = T::ZERO;
+        }
+        let (b20, b21) = (p[lay.b2(0)][0], p[lay.b2(1)][0]);
+        let (mut gb20, mut gb21) = (T::ZERO, T::ZERO);
+        let MStepScratch {
+            w1,
+            b1,
+            w20,
+            w21,
+            dw,
+            pre,
+            gw,
+            gb1,
+            g20,
+            g21,
+            ..
+        } = &mut *s;
+        let (w10, w11, w12, w13) = (&w1[0][..h], &w1[1][..h], &w1[2][..h], &w1[3][..h]);
+        let (b1, w20, w21, dw, pre) = (&b1[..h], &w20[..h], &w21[..h], &dw[..h], &mut pre[..h]);
+        let [gw0, gw1, gw2, gw3] = gw;
+        let (gw0, gw1, gw2, gw3) = (&mut gw0[..h], &mut gw1[..h], &mut gw2[..h], &mut gw3[..h]);
+        let (gb1, g20, g21) = (&mut gb1[..h], &mut g20[..h], &mut g21[..h]);
+        for t in 0..obs.len() {
+            let o = obs[t];
+            for j in 0..h {
+                let mut a = b1[j];
+                a += w10[j] * o[0];
+                a += w11[j] * o[1];
+                a += w12[j] * o[2];
+                a += w13[j] * o[3];
+                pre[j] = a;
+            }
+            // First gradient step: θ is the rollout's θ, so d is the recorded one.
+            let d = if first {
+                d0[t]
+            } else {
+                let (mut z0, mut z1) = (b20, b21);
+                for j in 0..h {
+                    let hj = pre[j].max(T::ZERO);
+                    z0 += w20[j] * hj;
+                    z1 += w21[j] * hj;
+                }
+                z1 - z0
+            };
+            let g = if right[t] {
+                (-d).sigmoid()
+            } else {
+                -d.sigmoid()
+            };
+            let c = w[t] * g;
+            gb21 += c;
+            gb20 -= c;
+            for j in 0..h {
+                let pj = pre[j];
+                let on = pj > T::ZERO;
+                let hj = if on { pj } else { T::ZERO };
+                g21[j] += c * hj;
+                g20[j] -= c * hj;
+                let g = c * dw[j];
+                let dh = if on { g } else { T::ZERO };
+                gb1[j] += dh;
+                gw0[j] += dh * o[0];
+                gw1[j] += dh * o[1];
+                gw2[j] += dh * o[2];
+                gw3[j] += dh * o[3];
+            }
+        }
+        let grad = &mut s.grad;
+        for j in 0..h {
+            for i in 0..4 {
+                grad[lay.w1(j, i)][0] = s.gw[i][j];
+            }
+            grad[lay.b1(j)][0] = s.gb1[j];
+            grad[lay.w2(0, j)][0] = s.g20[j];
+            grad[lay.w2(1, j)][0] = s.g21[j];
+        }
+        grad[lay.b2(0)][0] = gb20;
+        grad[lay.b2(1)][0] = gb21;
+    }
+}
+
+/// [`lane_grad`] for a hidden width known at compile time: parameters and gradient
+/// accumulators live in registers for the whole episode, and for the first step the
+/// c_t = w_t·∂log π/∂d are computed for all steps up front (vectorised along t).
+/// Same operations per parameter and step as [`lane_grad`], except that the output
+/// layer's a = 0 gradients are not accumulated but taken as 0 − (the a = 1 ones): they are
+/// Σ −c·h and Σ −c against Σ c·h and Σ c, accumulated from +0 in the same order, and under
+/// round-to-nearest fl(−x − y) = −fl(x + y), while neither sum can reach −0; so 0 − x is
+/// that accumulator bit for bit (+0 where x is +0). `FIRST`: θ is the rollout's θ.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+fn lane_grad_fixed<T: Real, const H: usize, const FIRST: bool>(
+    lay: Layout,
+    p: &[[T; 1]],
+    obs: &[[T; 4]],
+    right: &[bool],
+    d0: &[T],
+    w: &[T],
+    c: &mut [T],
+    grad: &mut [[T; 1]],
+) {
+    debug_assert_eq!(lay.hidden, H);
+    let n = obs.len();
+    let (right, w, c) = (&right[..n], &w[..n], &mut c[..n]);
+    let mut w1 = [[T::ZERO; H]; 4];
+    let (mut b1, mut w20, mut w21, mut dw) =
+        ([T::ZERO; H], [T::ZERO; H], [T::ZERO; H], [T::ZERO; H]);
+    for j in 0..H {
+        for i in 0..4 {
+            w1[i][j] = p[lay.w1(j, i)][0];
+        }
+        b1[j] = p[lay.b1(j)][0];
+        w20[j] = p[lay.w2(0, j)][0];
+        w21[j] = p[lay.w2(1, j)][0];
+        dw[j] = w21[j] - w20[j];
+    }
+    let (b20, b21) = (p[lay.b2(0)][0], p[lay.b2(1)][0]);
+    if FIRST {
+        let d0 = &d0[..n];
+        for t in 0..n {
+            let d = d0[t];
+            let g = if right[t] {
+                (-d).sigmoid()
+            } else {
+                -d.sigmoid()
+            };
+            c[t] = w[t] * g;
+        }
+    }
+    let mut gw = [[T::ZERO; H]; 4];
+    let (mut gb1, mut g21) = ([T::ZERO; H], [T::ZERO; H]);
+    let mut gb21 = T::ZERO;
+    for t in 0..n {
+        let o = obs[t];
+        let mut pre = [T::ZERO; H];
+        for j in 0..H {
+            let mut a = b1[j];
+            a += w1[0][j] * o[0];
+            a += w1[1][j] * o[1];
+            a += w1[2][j] * o[2];
+            a += w1[3][j] * o[3];
+            pre[j] = a;
+        }
+        let ct = if FIRST {
+            c[t]
+        } else {
+            let (mut z0, mut z1) = (b20, b21);
+            for j in 0..H {
+                let hj = pre[j].max(T::ZERO);
+                z0 += w20[j] * hj;
+                z1 += w21[j] * hj;
+            }
+            let d = z1 - z0;
+            let g = if right[t] {
+                (-d).sigmoid()
+            } else {
+                -d.sigmoid()
+            };
+            w[t] * g
+        };
+        gb21 += ct;
+        for j in 0..H {
+            let pj = pre[j];
+            let on = pj > T::ZERO;
+            let hj = if on { pj } else { T::ZERO };
+            g21[j] += ct * hj;
+            let g = ct * dw[j];
+            let dh = if on { g } else { T::ZERO };
+            gb1[j] += dh;
+            gw[0][j] += dh * o[0];
+            gw[1][j] += dh * o[1];
+            gw[2][j] += dh * o[2];
+            gw[3][j] += dh * o[3];
+        }
+    }
+    for j in 0..H {
+        for i in 0..4 {
+            grad[lay.w1(j, i)][0] = gw[i][j];
+        }
+        grad[lay.b1(j)][0] = gb1[j];
+        grad[lay.w2(0, j)][0] = T::ZERO - g21[j];
+        grad[lay.w2(1, j)][0] = g21[j];
+    }
+    grad[lay.b2(0)][0] = T::ZERO - gb21;
+    grad[lay.b2(1)][0] = gb21;
+}

@@ -1,0 +1,236 @@
+//! The Monte-Carlo EM trainer: risk-sensitive REINFORCE (the paper's Theorem 1).
+//!
+//! One iteration k of one agent (`iteration.rs`, a function per phase):
+//! 1. **E-step** — sample N episodes with θ^k and weight every step (eq. 8, or eq. 9 with
+//!    `weighting: trajectory`): w_t = e^{βR_t} for β ≠ 0, and w_t = R_t for β = 0
+//!    (REINFORCE), where R_t is the discounted reward-to-go; optionally rescaled by a
+//!    constant power of two per run (`normalize`, [`weights`]).
+//! 2. **Baseline** — w − mean(w) or standardised over all N·T steps of the iteration; or,
+//!    with `baseline: critic`, w_t = y_t − V_{φ^k}(s_t), where y_t are the step-1 weights
+//!    and φ^k the lane's critic fitted on earlier iterations only ([`crate::critic`]).
+//!    Then (subtract-then-fit) the **critic fit**: `critic_steps` optimiser steps of the
+//!    critic on ½·mean_t (V_φ(s_t) − y_t)² over the iteration's sample (φ^k → φ^{k+1}),
+//!    at `critic_lr` under the same schedule and [`crate::optim::ScheduleUnit`] as the
+//!    policy (with `step`, counting the critic's own optimiser steps). A non-finite loss
+//!    or parameter marks the run diverged.
+//! 3. **M-step** — K gradient steps on L(θ) = Σ_{i,t} w_{i,t} log π_θ(a_{i,t}|s_{i,t})
+//!    over that *fixed* sample, each recomputing log π under the current θ. β > 0 ascends
+//!    L (maximise log p(O), eq. 6); β < 0 descends it (minimise log p(O′), eq. 7); so the
+//!    step direction is sign(β)·∇L, and +∇L for β = 0 ([`m_step`]). The step size α_k and
+//!    Adam's bias correction follow [`crate::optim::ScheduleUnit`] (per EM iteration by
+//!    default).
+//!
+//! N = 1, K = 1 with SGD is exactly update (8) in its summed form
+//! θ ← θ + α·sign(β)·Σ_t e^{βR_t}∇log π(a_t|s_t) (`tests/em.rs` checks it to the bit).
+//! With `weighting: trajectory` the K-step M-step maximises the Monte-Carlo EM bound of
+//! that sample; the reward-to-go form (eq. 8) with K > 1 is not that bound's M-step.
+//!
+//! Around the algorithm, not inside it: [`train`] runs the agents of a [`LaneSource`] on L
+//! lane slots (`lanes.rs`), each with its own weights (and critic), its own β and seed, its
+//! own optimisers and random streams ([`crate::rng`]), on its own clock. The environment
+//! and the policy's forward pass run for all L lanes at once (lane-minor SIMD,
+//! [`crate::policy`]), compiled once per instruction set ([`crate::simd`]); when a lane's
+//! N-th episode of an iteration ends, that lane alone runs its iteration and starts its
+//! next episode, and a lane whose agent is done takes the source's next job. Lanes never
+//! read each other's data, so an agent's outcome equals that agent trained alone
+//! (`tests/lanes.rs`). A source can also take agents out of a pack between two episodes
+//! and resume them in another ([`handover`]): the sweep uses it to pack a group's last
+//! agents together ([`crate::sweep`]).
+
+pub mod handover;
+mod iteration;
+mod lanes;
+pub mod m_step;
+pub mod weights;
+
+pub use handover::{Job, LaneSource, Migrant, Queue};
+pub use m_step::{direction_sign, schedule_at, schedule_at_lr};
+pub use weights::{
+    apply_baseline, max_return, norm_exp, normalize_exponent, reduce_factor, reward_to_go,
+    reward_to_go_into, step_weights, step_weights_into, RawWeight, UnitRewardWeights,
+};
+
+use crate::config::{RunConfig, Status};
+use crate::env::{CartPole, Env, EnvKind};
+use crate::policy;
+use crate::risky_chain::RiskyChain;
+use crate::rng::{stream, Purpose};
+use crate::simd::{isa_dispatch, Isa};
+use handover::Handover;
+use iteration::{run_iteration, IterationScratch};
+use lanes::Lanes;
+
+/// Agents per SIMD pack (f32 lanes: one AVX-512 register, two AVX2 registers).
+pub const LANES: usize = 16;
+
+/// One agent of a pack: its seed and β (everything else is shared by the pack).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Agent {
+    pub seed: u64,
+    pub beta: f64,
+}
+
+/// What training produced for one agent.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainOutcome {
+    /// Length (steps) of every training episode, in order. Stops at the episode whose
+    /// update diverged.
+    pub lengths: Vec<u32>,
+    /// Undiscounted return (sum of rewards, in step order) of the same episodes; on
+    /// cart-pole it equals the length.
+    pub returns: Vec<f64>,
+    pub status: Status,
+    /// Final parameters (single-agent flat layout, see [`crate::policy`]).
+    pub params: Vec<f64>,
+    /// Real (alive) environment transitions during training.
+    pub env_steps: u64,
+}
+
+/// Initial parameters of the agent with this seed (independent of β).
+pub fn initial_params(cfg: &RunConfig, seed: u64) -> Vec<f64> {
+    policy::init_params(
+        cfg.hidden as usize,
+        &mut stream(seed, Purpose::PolicyInit, 0),
+    )
+}
+
+/// Training lane-steps of a pack: `computed` counts every lane of every environment step
+/// the pack took (L per step), `alive` those that advanced a training episode. Their ratio
+/// is the pack's lane occupancy; idle lanes (no agent left in the queue) and lanes waiting
+/// for nothing count as computed but not alive. M-step work is not counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LaneSteps {
+    pub alive: u64,
+    pub computed: u64,
+}
+
+impl LaneSteps {
+    pub fn add(&mut self, o: LaneSteps) {
+        self.alive += o.alive;
+        self.computed += o.computed;
+    }
+
+    /// alive / computed (1 when nothing was computed).
+    pub fn occupancy(&self) -> f64 {
+        if self.computed == 0 {
+            1.0
+        } else {
+            self.alive as f64 / self.computed as f64
+        }
+    }
+}
+
+/// Train every job of `src` on L lane slots, compiled for instruction set `isa` (the bits
+/// are the same on every one; [`Isa::selected`] is this CPU's best). Each agent's outcome
+/// goes to [`LaneSource::done`] as it finishes and equals that of the agent trained alone.
+/// Returns the training lane-step counts.
+pub fn train<const L: usize>(cfg: &RunConfig, src: &mut dyn LaneSource, isa: Isa) -> LaneSteps {
+    train_on::<L>(isa, cfg, src)
+}
+
+/// [`train`] on a list of agents ([`Queue`]): their outcomes, in the order of `agents`.
+pub fn train_agents<const L: usize>(
+    cfg: &RunConfig,
+    agents: &[Agent],
+    isa: Isa,
+) -> Vec<TrainOutcome> {
+    let mut queue = Queue::new(agents);
+    train::<L>(cfg, &mut queue, isa);
+    queue.into_outcomes()
+}
+
+isa_dispatch! {
+    /// [`train`] compiled for a given instruction set.
+    fn train_on<const L: usize>(
+        cfg: &RunConfig,
+        src: &mut dyn LaneSource
+    ) -> LaneSteps => train_body
+}
+
+/// [`train`]'s body, compiled inside each instruction-set wrapper. Both environments are
+/// compiled into every wrapper; the choice is made once per call, never inside the lane
+/// loops.
+#[inline(always)]
+fn train_body<const L: usize>(cfg: &RunConfig, src: &mut dyn LaneSource) -> LaneSteps {
+    match cfg.env {
+        EnvKind::Cartpole => train_env::<L, CartPole<f32, L>>(cfg, &cfg.train_model, src),
+        EnvKind::RiskyChain => train_env::<L, RiskyChain<f32, L>>(cfg, &cfg.chain, src),
+    }
+}
+
+/// The pack's loop on environment `E` built from `model`: step all lanes; at each lane's
+/// episode end, its iteration if that completes one ([`episode_ended`]); between steps,
+/// refill idle lanes and ask the source about a hand-over.
+#[inline(always)]
+fn train_env<const L: usize, E: Env<f32, L>>(
+    cfg: &RunConfig,
+    model: &E::Model,
+    src: &mut dyn LaneSource,
+) -> LaneSteps {
+    let mut lanes = Lanes::<L, E>::new(cfg, model);
+    let mut scratch = IterationScratch::new(lanes.shape(), E::UNIT_REWARD);
+    let mut handover = Handover::default();
+    for l in 0..L {
+        lanes.load(l, src, cfg);
+    }
+    while lanes.any_alive() {
+        let mut ended = lanes.step(cfg.max_steps);
+        while ended != 0 {
+            let l = ended.trailing_zeros() as usize;
+            ended &= ended - 1;
+            episode_ended(cfg, &mut lanes, &mut scratch, &mut handover, src, l);
+        }
+        if !handover.under_way() {
+            if handover.open() && lanes.live() < L && src.ready() {
+                for l in 0..L {
+                    if lanes.is_idle(l) {
+                        lanes.load(l, src, cfg);
+                    }
+                }
+            }
+            handover.ask(src, lanes.live(), L);
+        }
+    }
+    lanes.counts()
+}
+
+/// Lane l's episode just ended. If that makes N episodes, the lane runs its EM iteration
+/// ([`run_iteration`]); an agent that diverged or trained its last iteration is done and
+/// the lane loads the next job (or, during a hand-over, stays idle). A lane still holding
+/// its agent then hands it over if a hand-over is under way, or starts its next episode.
+#[inline(always)]
+fn episode_ended<const L: usize, E: Env<f32, L>>(
+    cfg: &RunConfig,
+    lanes: &mut Lanes<L, E>,
+    scratch: &mut IterationScratch,
+    handover: &mut Handover,
+    src: &mut dyn LaneSource,
+    l: usize,
+) {
+    let shape = *lanes.shape();
+    let episode = lanes.end_episode(l).episode;
+    if episode.is_multiple_of(shape.n_ep) {
+        let k = episode / shape.n_ep - 1;
+        let (la, sample) = lanes.iteration(l);
+        let diverged = run_iteration(cfg, &shape, la, &sample, k, scratch, E::UNIT_REWARD);
+        lanes.clear_iteration(l);
+        if diverged || episode == shape.iters * shape.n_ep {
+            let la = lanes.vacate(l).expect("lane has an agent");
+            src.done(la.id, la.outcome(diverged));
+            if handover.under_way() {
+                handover.left(src);
+            } else if handover.open() {
+                lanes.load(l, src, cfg);
+            }
+            return;
+        }
+        lanes.publish_params(l);
+    }
+    if handover.under_way() {
+        // Between two episodes: the agent leaves with its iteration buffer.
+        src.handed(lanes.hand(l));
+        handover.left(src);
+        return;
+    }
+    lanes.start_episode(l);
+}
