@@ -35,8 +35,8 @@ use rsem::real::Real;
 use rsem::rng::{stream, Purpose};
 use rsem::simd::Isa;
 use rsem::train::{
-    initial_params, max_return, normalize_exponent, reward_to_go, step_weights, step_weights_into,
-    train_agents, Agent, TrainOutcome, UnitRewardWeights, LANES,
+    initial_params, max_return, normalize_exponent, reduce_factor, reward_to_go, step_weights,
+    step_weights_into, train_agents, Agent, TrainOutcome, UnitRewardWeights, LANES,
 };
 
 /// The reward-to-go of an episode of `len` steps of reward +1 (cart-pole's).
@@ -51,6 +51,17 @@ fn close(a: f64, b: f64, rel: f64) -> bool {
 // ---------------------------------------------------------------------------------------
 // E-step weights
 // ---------------------------------------------------------------------------------------
+
+/// `reduce`: the summed objective keeps the weights, the mean divides them by the
+/// iteration's N·T steps (and an empty iteration by 1, not 0).
+#[test]
+fn reduce_factor_sum_and_mean() {
+    assert_eq!(reduce_factor(Reduce::Sum, 0), 1.0);
+    assert_eq!(reduce_factor(Reduce::Sum, 37), 1.0);
+    assert_eq!(reduce_factor(Reduce::Mean, 4), 0.25);
+    assert_eq!(reduce_factor(Reduce::Mean, 37), 1.0 / 37.0);
+    assert_eq!(reduce_factor(Reduce::Mean, 0), 1.0);
+}
 
 #[test]
 fn unit_reward_to_go_by_hand() {
