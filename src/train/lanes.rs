@@ -89,7 +89,7 @@ pub(super) struct LaneAgent {
 
 impl LaneAgent {
     /// A fresh agent with initial parameters `init` ([`initial_params`]).
-    fn fresh(cfg: &RunConfig, shape: &Shape, id: usize, agent: Agent, init: &[f64]) -> Self {
+    fn fresh(cfg: &RunConfig, shape: Shape, id: usize, agent: Agent, init: &[f64]) -> Self {
         LaneAgent {
             id,
             agent,
@@ -154,12 +154,15 @@ pub(super) struct Sample<'a> {
 }
 
 /// The L lane slots of a pack on environment `E` ([`super`]'s module doc).
+///
+/// The environment and the lanes' random streams (each lane's episode stream: drawn from
+/// for the reset as a scalar rand_xoshiro stream, then continued for the actions, all lanes
+/// at once) are the caller's own locals, passed to the methods that use them: their
+/// out-of-line methods receive pointers to them, and a pointer into this struct would keep
+/// the compiler from holding the per-step bookkeeping here in registers across the step's
+/// stores.
 pub(super) struct Lanes<const L: usize, E> {
     shape: Shape,
-    env: E,
-    /// Each lane's episode stream: drawn from for the reset as a scalar rand_xoshiro
-    /// stream, then continued here for the actions, all lanes at once.
-    rngs: LaneStreams<L>,
     /// The agents' parameters, lane-minor (what the forward pass reads).
     params: Vec<[f32; L]>,
     /// The forward pass's hidden pre-activations.
@@ -183,11 +186,13 @@ pub(super) struct Lanes<const L: usize, E> {
     /// takes a finished lane's writes).
     wpos: [usize; L],
     counts: LaneSteps,
+    env: std::marker::PhantomData<fn() -> E>,
 }
 
 impl<const L: usize, E: Env<f32, L>> Lanes<L, E> {
-    /// L idle lanes on environment `E` built from `model`.
-    pub(super) fn new(cfg: &RunConfig, model: &E::Model) -> Self {
+    /// L idle lanes (the environment's lanes all dead).
+    #[inline(always)]
+    pub(super) fn new(cfg: &RunConfig) -> Self {
         const { assert!(L <= 64, "a pack's lanes fit a u64 mask") };
         let shape = Shape::new(cfg);
         let cap = shape.cap;
@@ -195,8 +200,6 @@ impl<const L: usize, E: Env<f32, L>> Lanes<L, E> {
         let rcap = if E::UNIT_REWARD { 0 } else { cap };
         Lanes {
             shape,
-            env: E::new(model),
-            rngs: LaneStreams::<L>::default(),
             params: vec![[0.0; L]; shape.lay.n_params()],
             pre: vec![[0.0f32; L]; shape.lay.hidden],
             slots: (0..L).map(|_| None).collect(),
@@ -209,9 +212,11 @@ impl<const L: usize, E: Env<f32, L>> Lanes<L, E> {
             fill: [0usize; L],
             wpos: std::array::from_fn(|l| l * stride),
             counts: LaneSteps::default(),
+            env: std::marker::PhantomData,
         }
     }
 
+    #[inline(always)]
     pub(super) fn shape(&self) -> &Shape {
         &self.shape
     }
@@ -220,10 +225,6 @@ impl<const L: usize, E: Env<f32, L>> Lanes<L, E> {
     #[inline(always)]
     fn base(&self, l: usize) -> usize {
         l * (self.shape.cap + 1)
-    }
-
-    pub(super) fn any_alive(&self) -> bool {
-        self.env.any_alive()
     }
 
     /// Lanes holding an agent.
@@ -238,6 +239,7 @@ impl<const L: usize, E: Env<f32, L>> Lanes<L, E> {
     }
 
     /// The training lane-step counts so far.
+    #[inline(always)]
     pub(super) fn counts(&self) -> LaneSteps {
         self.counts
     }
@@ -247,13 +249,13 @@ impl<const L: usize, E: Env<f32, L>> Lanes<L, E> {
     /// stepped. Returns the lanes whose episode ended at this step (bit l: lane l).
     #[inline(always)]
     #[allow(clippy::needless_range_loop)]
-    pub(super) fn step(&mut self, max_steps: u32) -> u64 {
+    pub(super) fn step(&mut self, env: &mut E, rngs: &mut LaneStreams<L>, max_steps: u32) -> u64 {
         let cap = self.shape.cap;
-        let obs = self.env.obs();
+        let obs = env.obs();
         let d = policy::forward(self.shape.lay, &self.params, &obs, &mut self.pre);
-        let right = choose_actions(&d, &mut self.rngs, false);
-        let was_alive = *self.env.alive();
-        let steps_before = *self.env.steps();
+        let right = choose_actions(&d, rngs, false);
+        let was_alive = *env.alive();
+        let steps_before = *env.steps();
         let mut obs_l = [[0.0f32; 4]; L];
         for l in 0..L {
             obs_l[l] = [obs[0][l], obs[1][l], obs[2][l], obs[3][l]];
@@ -267,7 +269,7 @@ impl<const L: usize, E: Env<f32, L>> Lanes<L, E> {
         for l in 0..L {
             self.wpos[l] += was_alive[l] as usize;
         }
-        self.counts.alive += self.env.step(&right, max_steps, &mut self.reward) as u64;
+        self.counts.alive += env.step(&right, max_steps, &mut self.reward) as u64;
         self.counts.computed += L as u64;
         if !E::UNIT_REWARD {
             for l in 0..L {
@@ -276,14 +278,14 @@ impl<const L: usize, E: Env<f32, L>> Lanes<L, E> {
                 }
             }
         }
-        ended_lanes(&was_alive, self.env.alive())
+        ended_lanes(&was_alive, env.alive())
     }
 
     /// Lane l's episode has just ended: record its length and return, keep its steps in the
     /// iteration buffer. Returns the lane's agent.
     #[inline(always)]
-    pub(super) fn end_episode(&mut self, l: usize) -> &mut LaneAgent {
-        let len = self.env.steps()[l] as usize;
+    pub(super) fn end_episode(&mut self, env: &E, l: usize) -> &mut LaneAgent {
+        let len = env.steps()[l] as usize;
         let ep_at = l * self.shape.cap + self.fill[l];
         let la = self.slots[l].as_mut().expect("a running lane has an agent");
         la.lengths.push(len as u32);
@@ -337,12 +339,12 @@ impl<const L: usize, E: Env<f32, L>> Lanes<L, E> {
     /// Start lane l's agent's next episode: its stream (seed, train, episode) draws the
     /// reset and then the actions, whatever the lane.
     #[inline(always)]
-    pub(super) fn start_episode(&mut self, l: usize) {
+    pub(super) fn start_episode(&mut self, env: &mut E, rngs: &mut LaneStreams<L>, l: usize) {
         let la = self.slots[l].as_ref().expect("lane has an agent");
         let (seed, e) = (la.agent.seed, la.episode as u64);
         let mut rng = stream(seed, Purpose::Train, e);
-        self.env.reset_lane(l, &mut rng, seed, train_env_index(e));
-        self.rngs.set(l, &rng);
+        env.reset_lane(l, &mut rng, seed, train_env_index(e));
+        rngs.set(l, &rng);
     }
 
     /// Take lane l's agent out; the lane is idle.
@@ -353,6 +355,7 @@ impl<const L: usize, E: Env<f32, L>> Lanes<L, E> {
     }
 
     /// Lane l's agent leaves between two episodes, with its iteration buffer.
+    #[inline(always)]
     pub(super) fn hand(&mut self, l: usize) -> Migrant {
         let la = self.vacate(l).expect("lane has an agent");
         let (at, n) = (self.base(l), self.fill[l]);
@@ -375,7 +378,14 @@ impl<const L: usize, E: Env<f32, L>> Lanes<L, E> {
     /// fresh agent starts episode 0 (one with no iterations to train is done at once); a
     /// migrant resumes at its next episode with its iteration buffer.
     #[inline(always)]
-    pub(super) fn load(&mut self, l: usize, src: &mut dyn LaneSource, cfg: &RunConfig) {
+    pub(super) fn load(
+        &mut self,
+        env: &mut E,
+        rngs: &mut LaneStreams<L>,
+        l: usize,
+        src: &mut dyn LaneSource,
+        cfg: &RunConfig,
+    ) {
         self.vacate(l);
         while let Some(job) = src.next() {
             match job {
@@ -389,7 +399,7 @@ impl<const L: usize, E: Env<f32, L>> Lanes<L, E> {
                         pp[l] = <f32 as Real>::from_f64(v);
                     }
                     self.clear_iteration(l);
-                    self.slots[l] = Some(LaneAgent::fresh(cfg, &self.shape, id, agent, &init));
+                    self.slots[l] = Some(LaneAgent::fresh(cfg, self.shape, id, agent, &init));
                 }
                 Job::Resume(m) => {
                     let Migrant {
@@ -414,7 +424,7 @@ impl<const L: usize, E: Env<f32, L>> Lanes<L, E> {
                 }
             }
             self.occupied |= 1u64 << l;
-            self.start_episode(l);
+            self.start_episode(env, rngs, l);
             return;
         }
     }

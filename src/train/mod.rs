@@ -54,7 +54,7 @@ use crate::config::{RunConfig, Status};
 use crate::env::{CartPole, Env, EnvKind};
 use crate::policy;
 use crate::risky_chain::RiskyChain;
-use crate::rng::{stream, Purpose};
+use crate::rng::{stream, LaneStreams, Purpose};
 use crate::simd::{isa_dispatch, Isa};
 use handover::Handover;
 use iteration::{run_iteration, IterationScratch};
@@ -167,24 +167,35 @@ fn train_env<const L: usize, E: Env<f32, L>>(
     model: &E::Model,
     src: &mut dyn LaneSource,
 ) -> LaneSteps {
-    let mut lanes = Lanes::<L, E>::new(cfg, model);
+    let mut env = E::new(model);
+    let mut rngs = LaneStreams::<L>::default();
+    let mut lanes = Lanes::<L, E>::new(cfg);
     let mut scratch = IterationScratch::new(lanes.shape(), E::UNIT_REWARD);
     let mut handover = Handover::default();
     for l in 0..L {
-        lanes.load(l, src, cfg);
+        lanes.load(&mut env, &mut rngs, l, src, cfg);
     }
-    while lanes.any_alive() {
-        let mut ended = lanes.step(cfg.max_steps);
+    while env.any_alive() {
+        let mut ended = lanes.step(&mut env, &mut rngs, cfg.max_steps);
         while ended != 0 {
             let l = ended.trailing_zeros() as usize;
             ended &= ended - 1;
-            episode_ended(cfg, &mut lanes, &mut scratch, &mut handover, src, l);
+            let rollout = (&mut env, &mut rngs);
+            episode_ended(
+                cfg,
+                &mut lanes,
+                rollout,
+                &mut scratch,
+                &mut handover,
+                src,
+                l,
+            );
         }
         if !handover.under_way() {
             if handover.open() && lanes.live() < L && src.ready() {
                 for l in 0..L {
                     if lanes.is_idle(l) {
-                        lanes.load(l, src, cfg);
+                        lanes.load(&mut env, &mut rngs, l, src, cfg);
                     }
                 }
             }
@@ -202,13 +213,14 @@ fn train_env<const L: usize, E: Env<f32, L>>(
 fn episode_ended<const L: usize, E: Env<f32, L>>(
     cfg: &RunConfig,
     lanes: &mut Lanes<L, E>,
+    (env, rngs): (&mut E, &mut LaneStreams<L>),
     scratch: &mut IterationScratch,
     handover: &mut Handover,
     src: &mut dyn LaneSource,
     l: usize,
 ) {
     let shape = *lanes.shape();
-    let episode = lanes.end_episode(l).episode;
+    let episode = lanes.end_episode(env, l).episode;
     if episode.is_multiple_of(shape.n_ep) {
         let k = episode / shape.n_ep - 1;
         let (la, sample) = lanes.iteration(l);
@@ -220,7 +232,7 @@ fn episode_ended<const L: usize, E: Env<f32, L>>(
             if handover.under_way() {
                 handover.left(src);
             } else if handover.open() {
-                lanes.load(l, src, cfg);
+                lanes.load(env, rngs, l, src, cfg);
             }
             return;
         }
@@ -232,5 +244,5 @@ fn episode_ended<const L: usize, E: Env<f32, L>>(
         handover.left(src);
         return;
     }
-    lanes.start_episode(l);
+    lanes.start_episode(env, rngs, l);
 }
