@@ -4,7 +4,7 @@
 //! (β ≠ 0) or R_t (β = 0, REINFORCE). Subtracting a function of the state alone, b(s_t),
 //! leaves the expected gradient unchanged (E_a[∇log π(a|s)] = 0) and can reduce its
 //! variance; the best such b is close to E[w_t | s_t]. The batch baselines of
-//! [`crate::em::step_weights`] are one constant per batch; this module provides a
+//! [`crate::train::step_weights`] are one constant per batch; this module provides a
 //! state-dependent one, fitted by least squares to the E-step targets, as the authors'
 //! public code does for REINFORCE (a learned baseline).
 //!
@@ -14,7 +14,7 @@
 //! `w1[j][i]` at `4j + i` (j < H, i < 4), `b1[j]` at `4H + j`, `w2[j]` at `5H + j`,
 //! `b2` at `6H` — the policy's layout ([`crate::policy::Layout`]) with one output.
 //! Parameters are one agent's, in the per-lane trainer's `[[T; 1]]` form, so the kernels
-//! vectorise along the hidden units (like the per-lane M-step in [`crate::em`]).
+//! vectorise along the hidden units (like the per-lane M-step in [`crate::train`]).
 //!
 //! **Loss.** On a sample of n steps with states s_t and targets y_t,
 //! ℓ(φ) = ½ · (1/n) Σ_t (V_φ(s_t) − y_t)², gradient (1/n) Σ_t (V_φ(s_t) − y_t)·∇_φ V_φ(s_t).
