@@ -69,7 +69,7 @@ fn tiny_and_huge_axis_values_give_short_figure_names() {
     let t = tempfile::tempdir().unwrap();
     let d = t.path().join("d");
     run_ok(
-        "name: tiny-lr\nconfig:\n  train_episodes: 4\ngrid:\n  lr: [1.0e-300, 0.01]\n  \
+        "name: tiny-lr\nconfig:\n  train_episodes: 4\ngrid:\n  lr: [1.0e-300, 0.003]\n  \
          max_steps: [20, 30]\n  seeds: 2\ntest:\n  episodes: 5\n",
         &d,
     );
@@ -78,6 +78,8 @@ fn tiny_and_huge_axis_values_give_short_figure_names() {
     assert_report_written(&d);
     let md = std::fs::read_to_string(d.join("report").join("report.md")).unwrap();
     assert!(md.contains("fig-quantile_lr-1e-300"), "{md}");
+    // A value of ordinary length keeps the form the report prints (`0.003`, not `3e-3`).
+    assert!(md.contains("fig-quantile_lr-0.003_"), "{md}");
 }
 
 /// A worst return near −f64::MAX (a `fall_penalty` axis up to f64::MAX, a diverged run

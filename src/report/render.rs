@@ -84,19 +84,17 @@ fn sanitize(s: &str) -> String {
         .collect()
 }
 
-/// A value as it appears in a file name: a float whose shortest decimal form is long
-/// (`1e-300` written out has over 300 digits) in exponent form, whichever is shorter.
+/// Longest decimal form of a float kept as it is in a file name (`0.003`, `14.5`,
+/// `1000000`); a longer one is written in exponent form.
+const MAX_DECIMAL_NAME: usize = 12;
+
+/// A value as it appears in a file name: as written in the report (`lr-0.003`), except a
+/// float whose decimal form is long (`1e-300` written out has over 300 digits), which is
+/// written in exponent form.
 fn name_value(v: &AxisValue) -> String {
     let s = v.to_string();
     match v {
-        AxisValue::Float(x) => {
-            let e = format!("{x:e}");
-            if e.len() < s.len() {
-                e
-            } else {
-                s
-            }
-        }
+        AxisValue::Float(x) if s.len() > MAX_DECIMAL_NAME => format!("{x:e}"),
         _ => s,
     }
 }
