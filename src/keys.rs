@@ -2,7 +2,7 @@
 //! run configuration and its keys in one list.
 //!
 //! A grid key is defined once, where [`crate::config::RunConfig`] declares the field that
-//! holds it (the [`run_config!`] invocation in `config.rs`): its name, YAML type
+//! holds it (the `run_config!` invocation in `config.rs`): its name, YAML type
 //! ([`Kind`]), default, check of its value alone, the runs where it has an effect, and its
 //! reference line. From that one entry come the struct field and its `Default`, the parser's
 //! key set and type checks ([`crate::grid`]), the `runs` table's column

@@ -364,8 +364,8 @@ const SCAN_PER_DECADE: f64 = 60.0;
 const SCAN_MIN_ABS: f64 = 1e-9;
 
 /// The βs at which the scan of [`switch_points`] evaluates the optimal policy: `scan` equal
-/// intervals of [lo, hi], plus [`SCAN_PER_DECADE`] points per decade of |β| on each side of
-/// 0 down to [`SCAN_MIN_ABS`], plus 0 itself when inside, ascending and distinct. The
+/// intervals of [lo, hi], plus `SCAN_PER_DECADE` (60) points per decade of |β| on each side of
+/// 0 down to `SCAN_MIN_ABS` (1e-9), plus 0 itself when inside, ascending and distinct. The
 /// thresholds of a chain crowd towards β = 0 as its penalty grows (four switches within
 /// [−0.004, −0.0008] for n = 5, p = 0.02, F = 50), where a linear scan of [−2, 2] would put
 /// them all in one interval.

@@ -62,7 +62,7 @@ pub struct ChainGroup {
 pub struct GapSummary {
     /// Share of agents whose greedy policy attains the optimum (by value).
     pub share_optimal: Ci,
-    /// CE*_β − CE_β of the greedy policies: mean [CI] and median.
+    /// CE*_β − CE_β of the greedy policies: mean with its CI, and median.
     pub loss_greedy: Ci,
     pub loss_greedy_median: f64,
     /// CE*_β − CE_β of the stochastic policies.

@@ -3,7 +3,7 @@
 //! A pack pulls [`Job`]s from a [`LaneSource`]: fresh agents, or agents that trained in
 //! another pack and left it between two episodes ([`Migrant`]). The sweep uses this to pack
 //! a group's last agents together ([`crate::sweep`]); [`Queue`] is the plain source of a
-//! list of agents. [`Handover`] is the pack's side of a hand-over: how many lanes still have
+//! list of agents. `Handover` is the pack's side of a hand-over: how many lanes still have
 //! to leave, and whether the pack may load again.
 
 use super::lanes::LaneAgent;

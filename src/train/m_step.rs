@@ -6,7 +6,7 @@
 //! the step direction is sign(β)·∇L ([`direction_sign`]), and +∇L for β = 0. The step size
 //! α_k and Adam's bias correction follow [`ScheduleUnit`] ([`schedule_at`]).
 //!
-//! The kernels work on one agent in the single-agent, unit-major layout ([`MStepScratch`]),
+//! The kernels work on one agent in the single-agent, unit-major layout (`MStepScratch`),
 //! vectorised along the hidden units, with the per-parameter operations of the lane-minor
 //! kernels of [`crate::policy`] in the same order: the bits do not depend on the layout.
 

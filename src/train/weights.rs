@@ -75,7 +75,7 @@ pub fn norm_exp(cfg: &RunConfig, beta: f64) -> i32 {
 /// - then the baseline: w − mean(w), or (w − mean(w))/(std(w) + ε) with the unbiased std
 ///   and ε = f32::EPSILON as in PyTorch's REINFORCE example. With `Baseline::Critic` the
 ///   weights are returned as they are (as with `None`): they are the critic's targets y_t,
-///   and the trainer subtracts V_φ(s_t) ([`super::iteration`], [`crate::critic`]).
+///   and the trainer subtracts V_φ(s_t) (`train::iteration`, [`crate::critic`]).
 ///
 /// Finite range of raw weights (γ = 0.99, 200 steps: R ≤ R_max = 86.60): the trainer casts
 /// w to f32, so e^{βR} must stay below 3.4·10³⁸: β ≤ 88.72/86.60 = 1.024 (f32), and
