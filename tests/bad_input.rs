@@ -62,6 +62,21 @@ fn accepted(text: &str) -> String {
 }
 
 /// The resolved grid of `OK`, as `DIR/grid.yaml` holds it.
+/// `rsem run GRID --out DIR --quiet` with environment variable `var` = `v` succeeds.
+fn run_accepted_with(g: &str, d: &std::path::Path, var: &str, v: &str) {
+    let out = std::process::Command::new(bin())
+        .args(["run", g, "--out", &d.display().to_string(), "--quiet"])
+        .env(var, v)
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{var}={v:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 fn resolved() -> String {
     let g = rsem::grid::Grid::parse(OK, "ok.yaml").unwrap();
     g.resolved_yaml()
@@ -617,17 +632,7 @@ fn commit_runs_variable_is_validated() {
     }
     for v in ["", "1", " 7 ", "100000"] {
         let d = t.path().join(format!("ok-{}", v.trim()));
-        let out = std::process::Command::new(bin())
-            .args(["run", &g, "--out", &d.display().to_string(), "--quiet"])
-            .env("RSEM_COMMIT_RUNS", v)
-            .output()
-            .unwrap();
-        assert_eq!(
-            out.status.code(),
-            Some(0),
-            "{v:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        run_accepted_with(&g, &d, "RSEM_COMMIT_RUNS", v);
     }
 }
 
@@ -819,17 +824,7 @@ fn rsem_isa_must_name_a_kernel_path() {
     }
     for v in ["", "portable", "PORTABLE"] {
         let d = t.path().join(format!("ok{v}"));
-        let out = std::process::Command::new(bin())
-            .args(["run", &g, "--out", &d.display().to_string(), "--quiet"])
-            .env("RSEM_ISA", v)
-            .output()
-            .unwrap();
-        assert_eq!(
-            out.status.code(),
-            Some(0),
-            "{v:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        run_accepted_with(&g, &d, "RSEM_ISA", v);
     }
 }
 

@@ -477,6 +477,15 @@ fn gap_markdown(md: &mut String, groups: &[ChainGroup], key_names: &[&str]) {
     let _ = writeln!(md);
 }
 
+/// A number in the section's CSV files: full precision (round-trips), empty for NaN.
+fn csv_number(v: f64) -> String {
+    if v.is_nan() {
+        String::new()
+    } else {
+        format!("{v:?}")
+    }
+}
+
 /// `exact_gap.csv`: one row per group, the [`GapSummary`] at full precision.
 fn gap_csv(groups: &[ChainGroup]) -> String {
     let mut s = String::new();
@@ -502,13 +511,7 @@ fn gap_csv(groups: &[ChainGroup]) -> String {
         .map(String::from),
     );
     let _ = writeln!(s, "{}", head.join(","));
-    let f = |v: f64| {
-        if v.is_nan() {
-            String::new()
-        } else {
-            format!("{v:?}")
-        }
-    };
+    let f = csv_number;
     for g in groups {
         let x = &g.gap;
         let mut row: Vec<String> = g.key.iter().map(|(_, v)| v.to_string()).collect();
@@ -573,13 +576,7 @@ fn csv(groups: &[ChainGroup]) -> String {
         ]);
     }
     write(head);
-    let f = |v: f64| {
-        if v.is_nan() {
-            String::new()
-        } else {
-            format!("{v:?}")
-        }
-    };
+    let f = csv_number;
     for g in groups {
         let mut row: Vec<String> = g.key.iter().map(|(_, v)| v.to_string()).collect();
         row.push(g.n_seeds.to_string());
